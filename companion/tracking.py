@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
+from numba import njit
 
 from companion.measurement import Measurement
 from planner.obstacles import ConstantVelocityObstacle
@@ -67,9 +68,34 @@ def cv_process_noise(
     return process_noise(dt_s, process_noise_blocks(accel_psd_m2ps3, vert_accel_psd_m2ps3))
 
 
+@njit(cache=True)
 def process_noise(dt_s: float, blocks: np.ndarray) -> np.ndarray:
-    """Q(dt) from the ``process_noise_blocks`` of a pair of PSDs (cheap: built once per track)."""
+    """Q(dt) from the ``process_noise_blocks`` of a pair of PSDs (built once per track).
+
+    Compiled: once per report, ~0.5 us against ~3 us for the numpy expression."""
     return (dt_s**3 / 3.0) * blocks[0] + (dt_s**2 / 2.0) * blocks[1] + dt_s * blocks[2]
+
+
+@njit(cache=True)
+def _symmetrize(p: np.ndarray) -> None:
+    """p <- (p + p^T) / 2 in place (rounding in the update leaves it slightly asymmetric)."""
+    n = p.shape[0]
+    for i in range(n):
+        for j in range(i + 1, n):
+            m = 0.5 * (p[i, j] + p[j, i])
+            p[i, j] = m
+            p[j, i] = m
+
+
+@njit(cache=True)
+def _small_inv(a: np.ndarray) -> np.ndarray:
+    """Inverse of the (at most 6x6) innovation covariance, as ``KalmanFilter.inv``.
+
+    filterpy lets a filter choose its inverse; numpy's ``linalg.inv`` spends about 4 us per call
+    in Python-level checks around a 1 us LAPACK call, and the update runs for every report
+    (bench/track_bench.py), so the same LAPACK routine is called from compiled code (~1.3 us).
+    """
+    return np.linalg.inv(a)
 
 
 @dataclass(frozen=True)
@@ -140,7 +166,9 @@ class Track:
         kf = KalmanFilter(dim_x=6, dim_z=3)
         kf.x = x
         kf.P = p
+        kf.inv = _small_inv
         self.kf = kf
+        self._transition = _EYE6.copy()  # F, rewritten in place for each update's dt
 
     @property
     def state(self) -> np.ndarray:
@@ -157,10 +185,12 @@ class Track:
         if not dt > 0.0:
             return "out_of_order"
         kf = self.kf
-        kf.predict(F=cv_transition(dt), Q=process_noise(dt, self._q_filter))
+        f = self._transition
+        f[0, 3] = f[1, 4] = f[2, 5] = dt
+        kf.predict(F=f, Q=process_noise(dt, self._q_filter))
         z, h, r = _measurement_model(meas)
         kf.update(z, R=r, H=h)
-        kf.P = 0.5 * (kf.P + kf.P.T)
+        _symmetrize(kf.P)  # a fresh array from update
         self.t_s = meas.t_s
         self.n_updates += 1
         self.has_altitude = self.has_altitude or meas.has_altitude
@@ -210,37 +240,47 @@ class Track:
         )
 
 
-_MODEL_CACHE: dict[tuple[bool, bool, bool], tuple] = {}
-
-
-def _model_rows(has_alt: bool, has_vel: bool, has_vz: bool) -> tuple:
-    """Index arrays and H for one combination of carried components (cached: 8 at most)."""
-    key = (has_alt, has_vel, has_vz)
-    cached = _MODEL_CACHE.get(key)
-    if cached is None:
-        pos_rows = np.array([0, 1, 2] if has_alt else [0, 1])
-        vel_rows = np.array(([0, 1, 2] if has_vz else [0, 1]) if has_vel else [], dtype=int)
-        idx = np.concatenate([pos_rows, vel_rows + 3])
-        cached = (np.ix_(pos_rows, pos_rows), np.ix_(vel_rows, vel_rows), pos_rows, vel_rows,
-                  pos_rows.size, idx.size, _EYE6[idx])  # fmt: skip
-        _MODEL_CACHE[key] = cached
-    return cached
+@njit(cache=True)
+def _measurement_model_kernel(
+    pos: np.ndarray, pos_cov: np.ndarray, vel: np.ndarray, vel_cov: np.ndarray, has_vel: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """z, H, R over the carried components of [E, N, U, vE, vN, vU]: E, N always, U when
+    finite, vE, vN with ``has_vel``, vU with it when finite (vel, vel_cov ignored without it)."""
+    full = np.empty(6)
+    cov = np.zeros((6, 6))
+    full[:3] = pos
+    cov[:3, :3] = pos_cov
+    if has_vel:
+        full[3:] = vel
+        cov[3:, 3:] = vel_cov
+    idx = np.empty(6, dtype=np.int64)
+    n = 0
+    for i in range(6):
+        if i < 2 or (i == 2 and np.isfinite(pos[2])) or (has_vel and np.isfinite(full[i])):
+            idx[n] = i
+            n += 1
+    z = np.empty(n)
+    h = np.zeros((n, 6))
+    r = np.empty((n, n))
+    for a in range(n):
+        z[a] = full[idx[a]]
+        h[a, idx[a]] = 1.0
+        for b in range(n):
+            r[a, b] = cov[idx[a], idx[b]]
+    return z, h, r
 
 
 def _measurement_model(meas: Measurement) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """z, H, R for the components the measurement carries."""
-    has_vel = meas.vel_enu_mps is not None
-    pos_ix, vel_ix, pos_rows, vel_rows, n_pos, n, h = _model_rows(
-        meas.has_altitude, has_vel, has_vel and meas.has_vertical_velocity
-    )
-    z = np.empty(n)
-    r = np.zeros((n, n))
-    z[:n_pos] = meas.pos_enu_m[pos_rows]
-    r[:n_pos, :n_pos] = meas.pos_cov_m2[pos_ix]
-    if n > n_pos:
-        z[n_pos:] = meas.vel_enu_mps[vel_rows]
-        r[n_pos:, n_pos:] = meas.vel_cov_m2ps2[vel_ix]
-    return z, h, r
+    """z, H, R for the components the measurement carries.
+
+    Compiled (numba): it runs for every report, and the numpy version cost ~5.6 us per call
+    against ~1 us here (bench/track_bench.py); tests/test_tracking.py checks the selection."""
+    vel = meas.vel_enu_mps
+    if vel is None:
+        return _measurement_model_kernel(
+            meas.pos_enu_m, meas.pos_cov_m2, meas.pos_enu_m, meas.pos_cov_m2, False
+        )
+    return _measurement_model_kernel(meas.pos_enu_m, meas.pos_cov_m2, vel, meas.vel_cov_m2ps2, True)
 
 
 def predict_horizontal_batch(

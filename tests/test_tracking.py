@@ -243,3 +243,45 @@ def test_obstacle_and_batch_prediction_match_the_track():
             np.testing.assert_allclose(covs_o[j], pred.pos_cov_m2[:2, :2], rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(means_b[i], means_o, rtol=1e-12)
         np.testing.assert_allclose(covs_b[i], covs_o, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    "has_alt, has_vel, has_vz",
+    [
+        (True, True, True),
+        (True, True, False),
+        (False, True, True),
+        (True, False, False),
+        (False, False, False),
+    ],  # fmt: skip
+)
+def test_update_is_the_textbook_update_on_the_carried_components(has_alt, has_vel, has_vz):
+    """One predict + update against the plain equations, with H picking exactly the components
+    the report carries (the compiled measurement model and Joseph-form update must agree)."""
+    rng = np.random.default_rng(3)
+    track = Track(first_measurement(10.0), 0.5, 0.1)
+    x0, p0 = track.state.copy(), track.state_cov.copy()
+    pos = np.array([112.0, 203.0, 48.0 if has_alt else np.nan])
+    vel = np.array([9.5, 0.4, -0.3 if has_vz else np.nan]) if has_vel else None
+    pos_cov = np.diag(rng.uniform(4.0, 30.0, 3))
+    vel_cov = np.diag(rng.uniform(0.1, 1.0, 3))
+    meas = Measurement("icao:ABCDEF", "adsb", 11.3, pos, pos_cov, vel, vel_cov if has_vel else None)
+    track.update(meas)
+
+    carried = [0, 1] + ([2] if has_alt else []) + ([3, 4] if has_vel else [])
+    carried += [5] if has_vel and has_vz else []
+    full_z = np.concatenate([pos, vel if has_vel else np.zeros(3)])
+    full_r = np.zeros((6, 6))
+    full_r[:3, :3] = pos_cov
+    full_r[3:, 3:] = vel_cov
+    h = np.eye(6)[carried]
+    z, r = full_z[carried], full_r[np.ix_(carried, carried)]
+    f = cv_transition(1.3)
+    x = f @ x0
+    p = f @ p0 @ f.T + cv_process_noise(1.3, 0.5, 0.1)
+    k = p @ h.T @ np.linalg.inv(h @ p @ h.T + r)
+    x = x + k @ (z - h @ x)
+    p = (np.eye(6) - k @ h) @ p
+    np.testing.assert_allclose(track.state, x, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(track.state_cov, p, rtol=1e-7, atol=1e-7)
+    np.testing.assert_array_equal(track.state_cov, track.state_cov.T)
