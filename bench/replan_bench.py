@@ -1,13 +1,15 @@
 """Replan latency and mission upload time on loopback, against the simulated autopilot.
 
-1. Replan latency: from the first ADSB_VEHICLE report of an intruder that makes the mission
-   unsafe (its receipt on the companion's link, wall clock) to the MISSION_ACK of the new,
-   checked mission. The sim flies a 3 km route with 12 harmless intruders and 8 conflicting ones
-   that appear one after another (20 in all).
+1. Replan latency: for every replan set off by traffic, from the traffic report that made the
+   mission unsafe to the MISSION_ACK of the new, checked mission (wall clock, as the companion
+   logs it: ``report_to_ack_ms``, timed from the first report accepted since the last check that
+   passed, so it is never shorter than the true figure). The sim flies a 3 km route with 12
+   harmless intruders and 8 conflicting ones that appear one after another (20 in all);
+   ``--runs`` flights with different random seeds pool their samples.
 2. Upload of a 30-item mission: ccrrt's mission client next to the plain pymavlink test client
    (sitl_tests/mav_client.py) in the same run.
 
-    python bench/replan_bench.py [--speedup 5] [--uploads 30] [--events FILE]
+    python bench/replan_bench.py [--speedup 5] [--runs 3] [--uploads 30] [--events FILE]
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ import numpy as np
 from companion.config import CompanionConfig
 from companion.demo import DEFAULT_HOME, SimProcess
 from companion.geodesy import EnuFrame
-from companion.replan_loop import Companion
+from companion.replan_loop import Companion, event_json
 
 CRUISE_MPS = 10.0
 TAKEOFF_S = 14.0
@@ -73,7 +75,7 @@ def traffic(n_benign: int = 12, n_conflict: int = 8) -> dict:
 
 
 def replan_latencies(
-    speedup: float, workdir: Path, events_file: str | None = None
+    speedup: float, workdir: Path, seed: int, events_file: str | None = None
 ) -> tuple[list[float], dict]:
     (workdir / "traffic.json").write_text(json.dumps(traffic()))
     home = ",".join(str(x) for x in DEFAULT_HOME)
@@ -86,10 +88,11 @@ def replan_latencies(
             str(speedup),
             "--traffic",
             str(workdir / "traffic.json"),
+            "--seed",
+            str(seed),
         ],
         workdir,
     )
-    first_report: dict[int, float] = {}
     try:
         cfg = CompanionConfig()
         # The bench's intruders fly straight lines: predict them with a small q (m^2/s^3).
@@ -97,36 +100,27 @@ def replan_latencies(
             cfg,
             link=replace(cfg.link, connect=f"udpout:127.0.0.1:{sim.port}"),
             tracking=replace(cfg.tracking, predict_accel_psd_m2ps3=PREDICT_Q),
-            loop=replace(cfg.loop, fly=True, max_duration_s=400.0 / speedup + 20),
+            loop=replace(cfg.loop, fly=True, max_duration_s=600.0 / speedup + 20),
+            planning=replace(cfg.planning, seed=1000 * seed),
         )
         lat, lon, _ = EnuFrame(*DEFAULT_HOME).to_lla(np.array([0.0, 3000.0, 0.0]))
         companion = Companion(cfg, (float(lat), float(lon), 30.0))
-
-        def on_adsb(msg) -> None:
-            if msg.ICAO_address >= 0xC00000:
-                first_report.setdefault(int(msg.ICAO_address), time.time())
-
-        companion.link.subscribe("ADSB_VEHICLE", on_adsb)
         stats = companion.run()
         events = companion.events.events
         if events_file:
-            Path(events_file).write_text("".join(json.dumps(e, default=str) + "\n" for e in events))
+            Path(events_file).write_text("".join(event_json(e) + "\n" for e in events))
     finally:
         sim.stop()
     uploads = [e for e in events if e["event"] == "upload"]
-    latencies = []
-    for t_report in sorted(first_report.values()):
-        after = [u["ack_unix"] for u in uploads if u["ack_unix"] > t_report]
-        if after and after[0] - t_report < 5.0:
-            latencies.append(1e3 * (after[0] - t_report))
+    replans = [e for e in events if e["event"] == "replan"]
     info = {
         "replans": stats.replans,
-        "predict_q": PREDICT_Q,
-        "conflicts_seen": len(first_report),
+        "reached_goal": stats.reached_goal,
         "no_path": stats.no_path,
-        "plan_budget_s": cfg.planning.time_budget_s,
+        "waits_s": [round(e["wait_s"], 1) for e in replans],
         "trigger_to_ack_ms": [round(u["trigger_to_ack_ms"], 1) for u in uploads[1:]],
     }
+    latencies = list(stats.report_to_ack_ms)
     return latencies, info
 
 
@@ -172,6 +166,7 @@ def _p(values: list[float], q: float) -> float:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--speedup", type=float, default=5.0)
+    p.add_argument("--runs", type=int, default=3)
     p.add_argument("--uploads", type=int, default=30)
     p.add_argument("--events", metavar="FILE", help="write the companion's event log here")
     args = p.parse_args()
@@ -186,15 +181,18 @@ def main() -> int:
             f"{statistics.median(ref):.1f} ms, p95 {_p(ref, 95):.1f} ms | ratio "
             f"{statistics.median(ours) / statistics.median(ref):.2f} (target < 100 ms)"
         )
-    with tempfile.TemporaryDirectory() as tmp:
-        lat, info = replan_latencies(args.speedup, Path(tmp), args.events)
+    lat: list[float] = []
+    for run in range(args.runs):
+        with tempfile.TemporaryDirectory() as tmp:
+            run_lat, info = replan_latencies(args.speedup, Path(tmp), run, args.events)
+        lat += run_lat
+        print(f"  run {run}: samples ms {[round(x) for x in run_lat]}  {info}")
     print(
-        f"replan latency, report -> MISSION_ACK, 20 intruders, speedup {args.speedup:g}: "
-        f"{len(lat)} samples, median {_p(lat, 50):.0f} ms, p95 {_p(lat, 95):.0f} ms, "
-        f"max {max(lat, default=float('nan')):.0f} ms (target p95 < 250 ms)"
+        f"replan latency, report -> MISSION_ACK, 20 intruders, speedup {args.speedup:g}, "
+        f"{args.runs} runs: {len(lat)} samples, median {_p(lat, 50):.0f} ms, "
+        f"p95 {_p(lat, 95):.0f} ms, max {max(lat, default=float('nan')):.0f} ms"
+        f" (target p95 < 250 ms); planning budget {CompanionConfig().planning.time_budget_s:g} s"
     )
-    print(f"  samples ms: {[round(x) for x in lat]}")
-    print(f"  {info}")
     return 0
 
 

@@ -189,9 +189,18 @@ class PlanningConfig:
     alt_rel_m: float = 30.0
     """Route altitude relative to home (m)."""
     goal_radius_m: float = 5.0
-    time_budget_s: float = 0.15
-    """Wall-clock planning budget per plan (CC-RRT* stops at this or max_iterations)."""
-    max_iterations: int = 200_000
+    time_budget_s: float = 0.1
+    """Wall-clock planning budget per plan (CC-RRT* stops at this or max_iterations), shared by
+    the departure times tried side by side (loop.wait_options_s)."""
+    refine_s: float = 0.02
+    """After the first route is found, CC-RRT* improves it for at most this long (wall s):
+    replan latency counts, and shortcutting removes most of a first route's detours."""
+    restart_s: float = 0.015
+    """A search that has found no route after this long (wall s) starts a fresh tree: with
+    crossing traffic, fresh trees find routes that a long search misses (planner/rrt.py)."""
+    shortcut_budget_s: float = 0.01
+    """Wall-clock limit on shortcutting a planned route (each shortcut is checked exactly)."""
+    max_iterations: int = 20_000
     check_dt_s: float = 0.5
     """Time step of the moving-obstacle checks (the check is continuous between steps)."""
     margin_m: float = 1000.0
@@ -237,8 +246,12 @@ class LoopConfig:
     hover of hold_check_s pass the risk check: here if possible, else the nearest such point)
     or "rtl" (the autopilot's return to launch, not risk-checked)."""
     wait_options_s: list[float] = field(default_factory=lambda: [10.0, 25.0])
-    """When no route leaves the replan point at once, routes that wait there this many vehicle
-    seconds first are tried (the wait is part of the checked route)."""
+    """Routes that wait this many vehicle seconds at the replan point before leaving are
+    searched side by side with the one leaving at once; the earliest arrival wins (the wait is
+    part of the checked route)."""
+    report_check_interval_s: float = 0.05
+    """A traffic report wakes the monitor for a check at once, at most this often (wall s); a
+    new track always does. Bounds the replan latency from a report without a check per report."""
     hold_check_s: float = 30.0
     """How long a hold point must stay clear of every risk domain (vehicle seconds)."""
     fly: bool = False
@@ -358,6 +371,7 @@ def _validate_loop_sections(cfg: CompanionConfig, where: str) -> None:
         "planning.alt_rel_m": planning.alt_rel_m,
         "planning.goal_radius_m": planning.goal_radius_m,
         "planning.time_budget_s": planning.time_budget_s,
+        "planning.restart_s": planning.restart_s,
         "planning.max_iterations": planning.max_iterations,
         "planning.check_dt_s": planning.check_dt_s,
         "planning.margin_m": planning.margin_m,
@@ -368,6 +382,7 @@ def _validate_loop_sections(cfg: CompanionConfig, where: str) -> None:
         "mission.item_timeout_s": mission.item_timeout_s,
         "mission.upload_deadline_s": mission.upload_deadline_s,
         "loop.monitor_hz": loop.monitor_hz,
+        "loop.report_check_interval_s": loop.report_check_interval_s,
         "loop.hold_check_s": loop.hold_check_s,
     }
     for i, wait in enumerate(loop.wait_options_s):
@@ -391,6 +406,12 @@ def _validate_loop_sections(cfg: CompanionConfig, where: str) -> None:
             raise ConfigError(f"{where}: {name} must be one of {', '.join(allowed)}, got {value!r}")
     if mission.retries < 0:
         raise ConfigError(f"{where}: mission.retries must be >= 0, got {mission.retries}")
+    for name, value in (
+        ("planning.refine_s", planning.refine_s),
+        ("planning.shortcut_budget_s", planning.shortcut_budget_s),
+    ):
+        if not value >= 0:
+            raise ConfigError(f"{where}: {name} must be >= 0, got {value}")
 
 
 def _build(cls: type, data: Any, where: str, key_path: str) -> Any:

@@ -13,10 +13,13 @@ or a new intruder is predicted to pass near the route, replan:
 2. Send the vehicle to P and hold there (ArduPilot GUIDED target, PX4 DO_REPOSITION / Hold), so
    no mission steers it while the replacement uploads: ArduPilot writes items in place as they
    arrive, and an aborted upload leaves a mix of old and new items (shared/notes/mavlink-facts.md).
-3. Plan from P with epoch = now + latency. Check the whole route [vehicle, P, new waypoints] again
-   against the freshest predictions, then upload it (retried whole until its deadline), download
-   it and compare item for item, set the current item to the waypoint at P and resume the
-   mission mode. The vehicle flies exactly the checked legs.
+3. Plan from P with epoch = now + latency, and with epochs that wait at P (``wait_options_s``),
+   searched side by side; the earliest arrival wins. Check the whole route [vehicle, P, wait at
+   P until the epoch, new waypoints] again against the freshest predictions, then upload it
+   (retried whole until its deadline), download it and compare item for item.
+4. Keep holding at P until the epoch (re-checking the route at every tick meanwhile), then set
+   the current item to the waypoint at P and resume the mission mode. The vehicle flies exactly
+   the checked legs at the checked times.
 
 No feasible route: the configured safe action (hold position, or RTL), a log line and a
 STATUSTEXT, and a new attempt at every monitor tick. No mission is uploaded without a passing
@@ -63,7 +66,7 @@ def warm_up_planner() -> None:
         np.array([5.0, 50.0, 0.0, -1.0]), np.eye(4), 0.0, 0.1, radius=1.0
     )
     cfg = PlanningConfig(time_budget_s=0.01, max_iterations=200, margin_m=20.0)
-    plan_route(np.zeros(2), np.array([0.0, 100.0]), [crosser], cfg, 0.0)
+    plan_route(np.zeros(2), np.array([0.0, 100.0]), [(0.0, [crosser])], cfg)
 
 
 class EventLog:
@@ -83,7 +86,7 @@ class EventLog:
         }
         self.events.append(event)
         if self._file is not None:
-            self._file.write(json.dumps(event, default=_jsonable) + "\n")
+            self._file.write(event_json(event) + "\n")
         return event
 
     def close(self) -> None:
@@ -106,6 +109,11 @@ def obstacle_records(obstacles: list) -> list[dict]:
     ]
 
 
+def event_json(event: dict) -> str:
+    """One event as a line of the JSON-lines log (arrays as lists, in full precision)."""
+    return json.dumps(event, default=_jsonable)
+
+
 def _jsonable(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         return value.tolist()
@@ -125,6 +133,8 @@ class LoopStats:
     upload_failures: int = 0
     no_path: int = 0
     replan_latency_ms: list[float] = field(default_factory=list)
+    report_to_ack_ms: list[float] = field(default_factory=list)
+    """Per replan set off by traffic: from the first report since the last passing check."""
     upload_ms: list[float] = field(default_factory=list)
     reached_goal: bool = False
     mission_id: int = 0
@@ -157,11 +167,20 @@ class Companion:
         self._no_path_reported = False
         self._holding = False  # sent to hold (replan point / safe action), no mission flown
         self._hold_target: np.ndarray | None = None  # the no-route hold point being flown to
+        # A verified mission whose route leaves the replan point P at a later vehicle time:
+        # (departure time s, P ENU m). The vehicle holds at P until then.
+        self._departure: tuple[float, np.ndarray] | None = None
         self._last_status = 0.0
         self._last_risk = 0.0
         self._stop = False
-        self._wake = threading.Event()  # set when a new intruder appears: check at once
+        self._wake = threading.Event()  # set by traffic: check at once
         self._n_tracks = 0
+        self._n_accepted = 0
+        self._last_wake = 0.0
+        # Wall time (Unix s) of the first traffic report accepted since the last check began:
+        # the earliest report that can have made the route fail that check.
+        self._report_since_check: float | None = None
+        self._last_ack_unix: float | None = None
 
     # ------------------------------------------------------------------ setup
 
@@ -262,16 +281,20 @@ class Companion:
             times = np.concatenate([[0.0], first_leg_s + times[1:] - times[1]])
         return check_route(points, times, obstacles, self.cfg.planning)
 
-    def _plan(self, start: np.ndarray, lead_s: float, kind: str) -> RoutePlan:
+    def _plan(
+        self, start: np.ndarray, lead_s: float, kind: str, waits_s: list[float] | None = None
+    ) -> RoutePlan:
+        """Plan from ``start``, leaving it ``lead_s`` vehicle seconds from now, or that plus one
+        of ``waits_s`` (searched side by side; the earliest arrival wins)."""
         now = self.clock.now_s()
-        epoch = now + lead_s
-        obstacles = self._obstacles(epoch, self._horizon_s(start))
+        horizon = self._horizon_s(start)
+        epochs = [now + lead_s] + [now + lead_s + w for w in waits_s or []]
+        options = [(epoch, self._obstacles(epoch, horizon)) for epoch in epochs]
         route = plan_route(
             start,
             self.goal_enu,
-            obstacles,
+            options,
             self.cfg.planning,
-            epoch,
             seed=self.cfg.planning.seed + self.stats.plans,
         )
         self.stats.plans += 1
@@ -280,14 +303,19 @@ class Companion:
             kind=kind,
             feasible=route.feasible,
             reason=route.reason,
-            obstacles_used=obstacle_records(obstacles),
+            obstacles_used=obstacle_records(options[0][1]),
             start_enu_m=start[:2],
             path_enu_m=route.path_enu_m,
             length_m=route.length_m,
             plan_ms=1e3 * route.plan_time_s,
+            first_solution_ms=None
+            if route.first_solution_s is None
+            else 1e3 * route.first_solution_s,
             iterations=route.iterations,
             obstacles=route.obstacles,
-            epoch_s=epoch,
+            epoch_s=route.epoch_s,
+            epochs_tried_s=epochs,
+            wait_s=route.wait_s,
             tracks=[t.track_id for t in self.manager.tracks()],
         )
         return route
@@ -309,7 +337,7 @@ class Companion:
             try:
                 report = self.missions.upload(mission.items, deadline_s=deadline - t0)
                 ack_ms = 1e3 * (time.monotonic() - t_trigger)
-                ack_unix = time.time()
+                ack_unix = self._last_ack_unix = time.time()
                 stored = self.missions.download()
                 if len(stored) != len(mission.items) or not all(
                     a.matches(b) for a, b in zip(mission.items, stored, strict=False)
@@ -499,14 +527,18 @@ class Companion:
         times = np.concatenate([[0.0, t_arr, t_dep], t_dep + route_times(path, speed)[1:]])
         return points, times
 
-    def replan(self, reason: str) -> None:
-        """Hold at a point ahead, plan from it, check, upload, verify, resume (module docstring)."""
+    def replan(self, reason: str, report_unix: float | None = None) -> None:
+        """Hold at a point ahead, plan from it, check, upload, verify, resume (module docstring).
+        ``report_unix``: when the traffic report that triggered it arrived (wall clock)."""
         t_trigger = time.monotonic()
         speed = self.cfg.planning.cruise_speed_mps
         pos = self._position_enu()
         now = self.clock.now_s()
         lead = self.latency_s * self.clock.rate
-        if self._holding or self.mission is None:
+        if self._holding and self._hold_target is not None:
+            p_point = self._hold_target.copy()  # where the vehicle is holding or going to hold
+            lead = max(lead, float(np.hypot(*(p_point - pos[:2]))) / speed)
+        elif self._holding or self.mission is None:
             p_point = pos[:2].copy()
         else:
             # Far enough ahead that the vehicle, sent there, is still cruising when the new
@@ -520,22 +552,20 @@ class Companion:
             p_point = pos[:2].copy()  # even the approach is unsafe: stop here
         lat, lon, _ = self.frame.to_lla(np.array([p_point[0], p_point[1], 0.0]))
         try:
-            if not self._holding:  # already holding: keep flying to the (checked) hold point
+            target = self._hold_target
+            if not self._holding or target is None or not np.allclose(target, p_point):
                 self.vehicle.reposition(lat, lon, self.cfg.planning.alt_rel_m)
             self._holding = True
+            self._hold_target = p_point
         except VehicleCommandError as exc:
             # Without a confirmed hold no upload may start: ArduPilot would fly the items
             # as they are overwritten. The vehicle stays on its verified mission; retry.
             log.error("could not put the vehicle on hold (%s); not uploading, will retry", exc)
             self.events.record("hold_failed", reason=reason, error=str(exc))
             return
-        route = self._plan(p_point, lead, "replan")
-        for wait_s in self.cfg.loop.wait_options_s:
-            if route.feasible:
-                break
-            # The planner flies at constant speed and cannot wait: try leaving P later (the
-            # wait at P is checked with the rest of the route below).
-            route = self._plan(p_point, lead + wait_s, f"replan, leave P after {wait_s:g} s")
+        # The planner flies at constant speed and cannot wait: routes leaving P later are
+        # searched alongside (the wait at P is checked with the rest of the route below).
+        route = self._plan(p_point, lead, "replan", self.cfg.loop.wait_options_s)
         if not route.feasible:
             self._safe_action(route.reason)
             return
@@ -555,26 +585,61 @@ class Companion:
         latency = self._upload_checked(mission, check, t_trigger)
         if latency is None:
             return
-        try:
-            self.missions.set_current(mission.first_waypoint_seq)
-            self.vehicle.set_mode(self.vehicle.mode_name("auto"), wait=False)
-        except (MissionError, VehicleCommandError) as exc:
-            log.error("could not resume the new mission: %s; vehicle is holding", exc)
-            return
-        self._holding = False
-        self._hold_target = None
-        self._no_path_reported = False
         self.latency_s = 0.7 * self.latency_s + 0.3 * latency
         self.stats.replans += 1
         self.stats.replan_latency_ms.append(1e3 * latency)
+        report_ms = None
+        if report_unix is not None:
+            report_ms = 1e3 * (self._last_ack_unix - report_unix)
+            self.stats.report_to_ack_ms.append(report_ms)
         self.events.record(
             "replan",
             reason=reason,
             mission_id=mission.mission_id,
             latency_ms=1e3 * latency,
+            report_to_ack_ms=report_ms,
             replan_point_enu_m=p_point,
+            depart_s=route.epoch_s,
+            wait_s=route.wait_s,
         )
-        log.info("replanned (%s) in %.0f ms: mission %d", reason, 1e3 * latency, mission.mission_id)
+        log.info(
+            "replanned (%s) in %.0f ms: mission %d, leaving the replan point in %.1f s",
+            reason,
+            1e3 * latency,
+            mission.mission_id,
+            route.epoch_s - self.clock.now_s(),
+        )
+        self._departure = (route.epoch_s, p_point)
+        self._depart_when_due()
+
+    def _depart_when_due(self) -> bool:
+        """Resume the mission once its departure time from the replan point has come (the
+        vehicle holds at P until then). Returns True when it is still waiting."""
+        depart_s, _ = self._departure
+        if self.clock.now_s() < depart_s:
+            return True
+        self._departure = None
+        try:
+            self.missions.set_current(self.mission.first_waypoint_seq)
+            self.vehicle.set_mode(self.vehicle.mode_name("auto"), wait=False)
+        except (MissionError, VehicleCommandError) as exc:
+            log.error("could not resume the new mission: %s; vehicle is holding", exc)
+            return False
+        self._holding = False
+        self._hold_target = None
+        self._no_path_reported = False
+        self.events.record("depart", mission_id=self.mission.mission_id)
+        return False
+
+    def _check_waiting_route(self, pos: np.ndarray) -> RouteCheck:
+        """Check the route of a mission waiting to leave P: to P, hover there until the
+        departure time, then the mission's waypoints."""
+        depart_s, p_point = self._departure
+        now = self.clock.now_s()
+        points, times = self._hold_route(pos, p_point, depart_s - now, self.mission.path_enu_m)
+        return check_route(
+            points, times, self._obstacles(now, self._horizon_s(p_point)), self.cfg.planning
+        )
 
     def _new_intruder_near_route(self, route: np.ndarray) -> str | None:
         tracks = self.manager.tracks()
@@ -610,6 +675,20 @@ class Companion:
                 log.info("goal reached")
             self.stats.reached_goal = True
             return state.on_ground or self.cfg.mission.final_action != "land"
+        report_unix, self._report_since_check = self._report_since_check, None
+        if self._departure is not None and self._depart_when_due():
+            check = self._check_waiting_route(pos)
+            self._last_risk = check.risk
+            if not check.free:
+                self.events.record("trigger", free=False, bad_leg=check.bad_leg, risk=check.risk,
+                                   waiting=True, mission_id=self.stats.mission_id)  # fmt: skip
+                self._departure = None
+                report_unix = report_unix or self._report_since_check
+                self.replan(
+                    f"route waiting at the replan point failed on leg {check.bad_leg}", report_unix
+                )
+            self._status(state, pos)
+            return False
         route = self._remaining_route(pos)
         now = self.clock.now_s()
         obstacles = self._obstacles(now, self._horizon_s(pos))
@@ -629,10 +708,12 @@ class Companion:
                 mission_id=self.stats.mission_id,
                 obstacles=obstacle_records(obstacles),
             )
+        if report_unix is None:  # a report that came in during this check made it fail
+            report_unix = self._report_since_check
         if not check.free:
-            self.replan(f"route risk check failed on leg {check.bad_leg}")
+            self.replan(f"route risk check failed on leg {check.bad_leg}", report_unix)
         elif newcomer is not None:
-            self.replan(f"new intruder {newcomer} near the route")
+            self.replan(f"new intruder {newcomer} near the route", report_unix)
         elif self._holding:
             self.replan("resume after holding")
         self._status(state, pos)
@@ -678,7 +759,11 @@ class Companion:
                 if limit is not None and tick - t0 > limit:
                     log.warning("stopping after %.0f s without reaching the goal", limit)
                     break
-                self._wake.wait(max(0.0, period - (time.monotonic() - tick)))
+                timeout = period - (time.monotonic() - tick)
+                if self._departure is not None:  # leave the replan point on time
+                    wait_vehicle_s = self._departure[0] - self.clock.now_s()
+                    timeout = min(timeout, wait_vehicle_s / max(self.clock.rate, 1e-3))
+                self._wake.wait(max(0.0, timeout))
                 self._wake.clear()
         finally:
             self.events.record("stop", **{k: v for k, v in vars(self.stats).items()})
@@ -689,10 +774,19 @@ class Companion:
         return self.stats
 
     def _on_traffic(self, msg: Any) -> None:
-        """Receive thread, after intake: a new track wakes the monitor instead of waiting for
-        its next tick (the replan latency counts from the report)."""
+        """Receive thread, after intake: an accepted report wakes the monitor for a check at
+        once (a new track always; updates at most every ``loop.report_check_interval_s``), so
+        the replan latency from the report is not a monitor period."""
+        accepted = self.intake.counters.accepted
+        if accepted == self._n_accepted:
+            return  # dropped, or not traffic
+        self._n_accepted = accepted
+        if self._report_since_check is None:
+            self._report_since_check = time.time()
         n = len(self.manager)
-        if n > self._n_tracks:
+        now = time.monotonic()
+        if n > self._n_tracks or now - self._last_wake >= self.cfg.loop.report_check_interval_s:
+            self._last_wake = now
             self._wake.set()
         self._n_tracks = n
 

@@ -19,7 +19,7 @@ from companion.config import PlanningConfig
 from planner.chance import allocate_risk, chi2_threshold
 from planner.obstacles import ConstantVelocityObstacle
 from planner.risk import RiskChecker
-from planner.rrt import PlannerConfig, path_times, plan
+from planner.rrt import PlannerConfig, path_times, plan_alternatives
 from planner.scenario import ScenarioError, build_scenario
 
 
@@ -37,6 +37,9 @@ class RoutePlan:
     iterations: int
     obstacles: int
     reason: str | None = None
+    wait_s: float = 0.0
+    """How much later than the earliest epoch offered the route leaves its first point."""
+    first_solution_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -61,42 +64,55 @@ def thresholds_for(obstacles: list[ConstantVelocityObstacle], delta: float) -> n
 def plan_route(
     start_enu_m: np.ndarray,
     goal_enu_m: np.ndarray,
-    obstacles: list[ConstantVelocityObstacle],
+    options: list[tuple[float, list[ConstantVelocityObstacle]]],
     cfg: PlanningConfig,
-    epoch_s: float,
     seed: int = 0,
 ) -> RoutePlan:
-    """CC-RRT* from start to the goal region against the obstacles' predictions from epoch_s."""
+    """CC-RRT* from start to the goal region, leaving the start at one of the offered epochs.
+
+    ``options`` are (epoch_s, obstacles predicted from that epoch), earliest first; the epochs
+    after the first are waits at the start. They are searched side by side in one budget
+    (``planner.rrt.plan_alternatives``) and the route arriving first, wait included, is kept.
+    """
     t0 = time.perf_counter()
     start = np.asarray(start_enu_m, float)[:2]
     goal = np.asarray(goal_enu_m, float)[:2]
     lo = np.minimum(start, goal) - cfg.margin_m
     hi = np.maximum(start, goal) + cfg.margin_m
+    first_epoch = options[0][0]
     empty = RoutePlan(
-        False, np.zeros((0, 2)), np.zeros(0), epoch_s, math.inf, 0.0, 0, len(obstacles)
+        False, np.zeros((0, 2)), np.zeros(0), first_epoch, math.inf, 0.0, 0, len(options[0][1])
     )
     try:
-        scenario = build_scenario(
-            np.column_stack([lo, hi]),
-            start,
-            goal,
-            cfg.goal_radius_m,
-            obstacles,
-            cfg.risk_delta * cfg.plan_risk_fraction,
-        )
+        scenarios = [
+            build_scenario(
+                np.column_stack([lo, hi]),
+                start,
+                goal,
+                cfg.goal_radius_m,
+                obstacles,
+                cfg.risk_delta * cfg.plan_risk_fraction,
+            )
+            for _, obstacles in options
+        ]
     except ScenarioError as exc:
         return _replace_reason(empty, f"no route: {exc}", time.perf_counter() - t0)
     diag = float(np.hypot(*(hi - lo)))
     pcfg = PlannerConfig(
         iterations=cfg.max_iterations,
         time_budget_s=cfg.time_budget_s,
+        refine_s=cfg.refine_s,
+        restart_s=cfg.restart_s,
+        explore_first=True,
+        shortcut_budget_s=cfg.shortcut_budget_s,
         seed=seed,
         speed_mps=cfg.cruise_speed_mps,
         dt_s=cfg.check_dt_s,
         horizon_s=4.0 * diag / cfg.cruise_speed_mps,
         max_nodes=cfg.max_iterations + 1,
     )
-    result = plan(scenario, pcfg)
+    waits = [epoch - first_epoch for epoch, _ in options]
+    k, result = plan_alternatives(scenarios, pcfg, waits)
     elapsed = time.perf_counter() - t0
     if not result.feasible:
         return _replace_reason(empty, result.reason or "no route", elapsed, result.iterations)
@@ -104,11 +120,13 @@ def plan_route(
         True,
         result.path,
         result.times_s,
-        epoch_s,
+        options[k][0],
         result.cost,
         elapsed,
         result.iterations,
-        len(obstacles),
+        len(options[k][1]),
+        wait_s=waits[k],
+        first_solution_s=result.first_solution_s,
     )
 
 

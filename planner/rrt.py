@@ -43,7 +43,12 @@ class PlannerConfig:
     penalty_scale_m: float = 1.0  # Eq. 5 penalty length scale
     shortcut: bool = True  # shortcut the extracted path (each new leg re-checked)
     shortcut_rounds: int = 200
+    shortcut_budget_s: float | None = None  # wall-clock limit on shortcutting (None: all rounds)
     stop_on_first: bool = False  # stop at the first solution (time-to-first-solution runs)
+    refine_s: float | None = None  # after the first solution, improve it this long at most
+    restart_s: float | None = None  # a search without a solution after this long starts afresh
+    # CC-RRT* only: grow CC-RRT (no choose-parent, no rewiring) until the first solution.
+    explore_first: bool = False
     max_nodes: int = 400_000
 
     def __post_init__(self) -> None:
@@ -53,6 +58,12 @@ class PlannerConfig:
             raise ValueError(f"iterations must be >= 1, got {self.iterations}")
         if self.time_budget_s is not None and not self.time_budget_s > 0:
             raise ValueError(f"time_budget_s must be > 0, got {self.time_budget_s}")
+        if self.refine_s is not None and not self.refine_s >= 0:
+            raise ValueError(f"refine_s must be >= 0, got {self.refine_s}")
+        if self.restart_s is not None and not self.restart_s > 0:
+            raise ValueError(f"restart_s must be > 0, got {self.restart_s}")
+        if self.shortcut_budget_s is not None and not self.shortcut_budget_s >= 0:
+            raise ValueError(f"shortcut_budget_s must be >= 0, got {self.shortcut_budget_s}")
         if not 0.0 <= self.goal_bias < 1.0:
             raise ValueError(f"goal_bias must lie in [0, 1), got {self.goal_bias}")
         if not self.speed_mps > 0.0:
@@ -185,10 +196,19 @@ class _Search:
 
     def run(self, n_iter: int, stop_on_first: bool) -> None:
         cfg, sc = self.cfg, self.scenario
+        # explore_first: with moving obstacles, choosing the cheapest parent and rewiring give
+        # every node its earliest arrival, and a tree whose early arrivals meet an intruder's
+        # crossing seldom finds a route (on bench/replan_bench.py's replans, 3 of 40 CC-RRT*
+        # searches of 3000 iterations did, against 35 of 40 CC-RRT ones). Exploring without
+        # rewiring keeps later arrivals in the tree; once a route exists, rewiring (which keeps
+        # every subtree feasible) only shortens it.
+        rewire = cfg.algorithm == "rrtstar" and not (
+            cfg.explore_first and self.best_cost_s == np.inf
+        )
         T.run_iterations(
             n_iter,
             stop_on_first,
-            cfg.algorithm == "rrtstar",
+            rewire,
             cfg.informed and cfg.algorithm == "rrtstar",
             self.lo,
             self.hi,
@@ -262,13 +282,20 @@ class _Search:
 
 
 def _free(
-    cand: np.ndarray, checker: RiskChecker, speed_mps: float, a: np.ndarray, b: np.ndarray
+    cand: np.ndarray,
+    checker: RiskChecker,
+    speed_mps: float,
+    leg: int,
+    a: np.ndarray,
+    b: np.ndarray,
 ) -> bool:
-    """Is ``cand`` feasible, given that only its leg a-b is new? With moving obstacles every later
-    leg is flown at new times, so the whole path is re-checked."""
+    """Is ``cand`` feasible, given that its legs before ``leg`` are unchanged (same points, flown
+    at the same times) and a-b is its one new segment? With moving obstacles every leg from
+    ``leg`` on is flown at new times, so all of them are re-checked; with static ones only a-b."""
     if checker.has_moving:
-        return checker.path_free(cand, path_times(cand, speed_mps))[0]
-    return checker.edge_free(a, b, 0.0, 0.0)  # static: only the new leg changed
+        times = path_times(cand, speed_mps)
+        return checker.path_free(cand[leg:], times[leg:])[0]
+    return checker.edge_free(a, b, 0.0, 0.0)
 
 
 def prune_vertices(points: np.ndarray, checker: RiskChecker, speed_mps: float) -> np.ndarray:
@@ -282,7 +309,7 @@ def prune_vertices(points: np.ndarray, checker: RiskChecker, speed_mps: float) -
     while i < len(pts) - 2:
         for j in range(len(pts) - 1, i + 1, -1):
             cand = np.vstack([pts[: i + 1], pts[j:]])
-            if _free(cand, checker, speed_mps, pts[i], pts[j]):
+            if _free(cand, checker, speed_mps, i, pts[i], pts[j]):
                 pts = cand
                 break
         i += 1
@@ -295,16 +322,19 @@ def shortcut(
     speed_mps: float,
     rounds: int,
     rng: np.random.Generator,
+    budget_s: float | None = None,
 ) -> np.ndarray:
     """Shorten a feasible path by straight shortcuts between points along it (not only vertices).
 
     A shortcut is kept only if the whole path stays free at the times it is then flown (a shorter
     path arrives earlier everywhere after the shortcut, so with moving obstacles the later legs are
     re-checked too). Every candidate is checked exactly; the result is feasible by construction.
+    ``budget_s`` (wall clock) ends the random rounds early; both vertex-pruning passes still run.
     """
+    deadline = math.inf if budget_s is None else time.perf_counter() + budget_s
     pts = prune_vertices(points.copy(), checker, speed_mps)
     for _ in range(rounds):
-        if len(pts) < 3:
+        if len(pts) < 3 or time.perf_counter() >= deadline:
             break
         seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
         cum = np.concatenate([[0.0], np.cumsum(seg)])
@@ -323,8 +353,7 @@ def shortcut(
         cand = cand[keep]
         if path_length(cand) >= cum[-1] - 1e-12:
             continue
-        ok = _free(cand, checker, speed_mps, pu, pv)
-        if ok:
+        if _free(cand, checker, speed_mps, i, pu, pv):
             pts = cand
     return prune_vertices(pts, checker, speed_mps)
 
@@ -372,37 +401,156 @@ def plan(
     scenario: Scenario, cfg: PlannerConfig | None = None, checker: RiskChecker | None = None
 ) -> PlanResult:
     """Plan from scenario.start to the goal region with CC-RRT* (or CC-RRT)."""
+    checkers = None if checker is None else [checker]
+    return plan_alternatives([scenario], cfg, [0.0], checkers)[1]
+
+
+@dataclass
+class _Alternative:
+    """One problem of ``plan_alternatives``: its checker, search and progress."""
+
+    scenario: Scenario
+    checker: RiskChecker
+    added_s: float
+    search: _Search | None = None
+    result: PlanResult | None = None  # the straight-line optimum, when it is free
+    active: bool = True
+    first_s: float | None = None
+    chunk: int = 64
+    searched_s: float = 0.0  # wall time spent in the current search
+    total_searched_s: float = 0.0  # ... and in all of its searches
+    restarts: int = 0
+
+    def total_s(self) -> float:
+        """Added time + the best flight time found so far (inf without a solution)."""
+        if self.result is not None:
+            return self.added_s + self.result.objective
+        return self.added_s + (self.search.best_cost_s if self.search else math.inf)
+
+    def bound_s(self, speed_mps: float) -> float:
+        """Added time + the straight-line flight time into the goal region: no path is faster."""
+        sc = self.scenario
+        dist = float(np.hypot(*(sc.goal - sc.start))) - sc.goal_radius
+        return self.added_s + max(dist, 0.0) / speed_mps
+
+
+def plan_alternatives(
+    scenarios: list[Scenario],
+    cfg: PlannerConfig | None = None,
+    added_time_s: list[float] | None = None,
+    checkers: list[RiskChecker] | None = None,
+) -> tuple[int, PlanResult]:
+    """Plan several versions of one problem side by side, in one wall-clock budget, and return
+    the best: (index, result), or (-1, the first problem's "no path" result).
+
+    The versions differ in their obstacles' predictions, for instance departures delayed by
+    ``added_time_s[k]`` (a wait at the start). Versions are compared by added time + objective
+    (time to goal); one whose straight-line time cannot beat the best found is dropped. Their
+    searches take turns in chunks of about 2 ms, so a version without a solution costs a share of
+    the budget instead of a whole one. The search stops at the budget, or ``cfg.refine_s`` after
+    the first solution of any version once every version still able to arrive earlier has had
+    ``cfg.restart_s`` of search. With one version this is the anytime CC-RRT* of ``plan``.
+
+    ``cfg.restart_s``: a version's search with no solution after that much of its own time is
+    dropped for a fresh tree (the random stream goes on). With moving obstacles the time to a
+    first solution is heavy-tailed: a tree whose early nodes arrive where an intruder will be
+    rarely recovers, since rewiring keeps the earliest arrivals, while a fresh tree often
+    succeeds within a few ms (bench/replan_bench.py's replans: 5-55 % of 30 ms searches found
+    a route, in 10-17 ms, where one 150 ms search did not).
+    """
     cfg = cfg or PlannerConfig()
-    diag = float(np.hypot(*np.diff(scenario.bounds, axis=1).ravel()))
-    if checker is None:
-        horizon = cfg.horizon_s or 4.0 * diag / cfg.speed_mps
-        checker = RiskChecker.for_scenario(scenario, cfg.dt_s, horizon)
-    # With no penalty the objective is the flight time, so a free straight line is the optimum.
-    direct = _direct_path(scenario, checker, cfg.speed_mps) if cfg.penalty_weight <= 0 else None
-    if direct is not None:
-        return _direct_result(scenario, cfg, checker, direct)
+    added = [0.0] * len(scenarios) if added_time_s is None else [float(a) for a in added_time_s]
+    alts = []
+    for k, sc in enumerate(scenarios):
+        checker = None if checkers is None else checkers[k]
+        if checker is None:
+            diag = float(np.hypot(*np.diff(sc.bounds, axis=1).ravel()))
+            horizon = cfg.horizon_s or 4.0 * diag / cfg.speed_mps
+            checker = RiskChecker.for_scenario(sc, cfg.dt_s, horizon)
+        alt = _Alternative(sc, checker, added[k])
+        # With no penalty the objective is the flight time: a free straight line is the optimum.
+        direct = _direct_path(sc, checker, cfg.speed_mps) if cfg.penalty_weight <= 0 else None
+        if direct is not None:
+            alt.result = _direct_result(sc, cfg, checker, direct)
+            alt.active = False
+        alts.append(alt)
     T.seed_rng(cfg.seed)
-    search = _Search(scenario, cfg, checker)
+    for alt in alts:
+        best = min(a.total_s() for a in alts)
+        if alt.active and alt.bound_s(cfg.speed_mps) >= best:
+            alt.active = False  # a known straight line is at least as good
+        if alt.active:
+            alt.search = _Search(alt.scenario, cfg, alt.checker)
     t0 = time.perf_counter()
-    first_s: float | None = 0.0 if search.best_cost_s < np.inf else None
-    chunk = 64
-    while search.iterations < cfg.iterations and search.nodes < search.pos.shape[0]:
-        n = min(chunk, cfg.iterations - search.iterations)
-        before, done_before = time.perf_counter(), search.iterations
-        search.run(n, stop_on_first=first_s is None)
-        now = time.perf_counter()
-        if first_s is None and search.best_cost_s < np.inf:
-            first_s = now - t0
-            if cfg.stop_on_first:
-                break
-        if cfg.time_budget_s is not None and now - t0 >= cfg.time_budget_s:
+    for alt in alts:
+        if alt.search is not None and alt.search.best_cost_s < np.inf:
+            alt.first_s = 0.0
+    first_any: float | None = None
+    while any(a.active for a in alts):
+        for alt in alts:
+            if alt.active:
+                _advance(alt, cfg, t0)
+        now = time.perf_counter() - t0
+        firsts = [a.first_s for a in alts if a.first_s is not None]
+        if firsts and first_any is None:
+            first_any = min(firsts)
+        best = min(a.total_s() for a in alts)
+        for alt in alts:
+            if alt.active and alt.bound_s(cfg.speed_mps) >= best:
+                alt.active = False
+        if cfg.time_budget_s is not None and now >= cfg.time_budget_s:
             break
-        # Size the next chunk for about 2 ms of work (and no more than the budget left).
-        rate = max(search.iterations - done_before, 1) / max(now - before, 1e-6)
-        chunk = int(min(max(rate * 0.002, 16), 20_000))
-        if cfg.time_budget_s is not None:
-            chunk = max(1, min(chunk, int(rate * (cfg.time_budget_s - (now - t0))) + 1))
+        if cfg.stop_on_first and first_any is not None:
+            break
+        if cfg.refine_s is not None and first_any is not None and now >= first_any + cfg.refine_s:
+            # Refined long enough; but a version that could still arrive earlier gets at least
+            # one full search (restart_s) before it is given up.
+            tried = cfg.restart_s or 0.0
+            if all(a.total_searched_s >= tried or a.first_s is not None for a in alts if a.active):
+                break
     elapsed = time.perf_counter() - t0
+    failures = []
+    for k in sorted(range(len(alts)), key=lambda k: alts[k].total_s()):
+        alt = alts[k]
+        if alt.result is not None:
+            return k, alt.result
+        if alt.search is not None:
+            result = _finish(alt, cfg, elapsed)
+            if result.feasible:
+                return k, result
+            failures.append(result)
+    return -1, failures[0]  # every version was searched: none had a straight line to beat
+
+
+def _advance(alt: _Alternative, cfg: PlannerConfig, t0: float) -> None:
+    """One chunk of about 2 ms of iterations (and no more than the budget left) for ``alt``."""
+    search = alt.search
+    if alt.first_s is None and cfg.restart_s is not None and alt.searched_s >= cfg.restart_s:
+        search = alt.search = _Search(alt.scenario, cfg, alt.checker)
+        alt.searched_s = 0.0
+        alt.restarts += 1
+    if search.iterations >= cfg.iterations or search.nodes >= search.pos.shape[0]:
+        alt.active = False
+        return
+    n = min(alt.chunk, cfg.iterations - search.iterations)
+    before, done_before = time.perf_counter(), search.iterations
+    search.run(n, stop_on_first=alt.first_s is None)
+    now = time.perf_counter()
+    alt.searched_s += now - before
+    alt.total_searched_s += now - before
+    rate = max(search.iterations - done_before, 1) / max(now - before, 1e-6)
+    alt.chunk = int(min(max(rate * 0.002, 16), 20_000))
+    if alt.first_s is None and search.best_cost_s < np.inf:
+        alt.first_s = now - t0
+        if cfg.explore_first:
+            alt.chunk = 16  # rewiring from now on: iterations cost more, measure afresh
+    if cfg.time_budget_s is not None:
+        alt.chunk = max(1, min(alt.chunk, int(rate * (cfg.time_budget_s - (now - t0))) + 1))
+
+
+def _finish(alt: _Alternative, cfg: PlannerConfig, elapsed: float) -> PlanResult:
+    """Extract, re-validate and shortcut the best path of ``alt``'s search."""
+    search, scenario, checker = alt.search, alt.scenario, alt.checker
     tree = Tree(
         search.pos[: search.nodes].copy(),
         search.parent[: search.nodes].copy(),
@@ -412,16 +560,17 @@ def plan(
         iterations=search.iterations,
         nodes=search.nodes,
         time_s=elapsed,
-        first_solution_s=first_s,
-        first_solution_iter=int(search.ints[T.I_FIRST_ITER]) if first_s is not None else None,
+        first_solution_s=alt.first_s,
+        first_solution_iter=int(search.ints[T.I_FIRST_ITER]) if alt.first_s is not None else None,
         alpha=scenario.alphas.tolist(),
         delta=scenario.risk_bound,
         tree=tree,
     )
     raw = search.extract()
     if raw is None:
+        tries = f" and {alt.restarts} earlier searches" if alt.restarts else ""
         return PlanResult.infeasible(
-            f"no path into the goal region found in {search.iterations} iterations "
+            f"no path into the goal region found in {search.iterations} iterations{tries} "
             f"({elapsed:.3f} s); the goal may be unreachable within the risk bound",
             **common,
         )
@@ -437,7 +586,12 @@ def plan(
     pts = raw
     if cfg.shortcut:
         pts = shortcut(
-            raw, checker, cfg.speed_mps, cfg.shortcut_rounds, np.random.default_rng(cfg.seed)
+            raw,
+            checker,
+            cfg.speed_mps,
+            cfg.shortcut_rounds,
+            np.random.default_rng(cfg.seed),
+            cfg.shortcut_budget_s,
         )
         times = path_times(pts, cfg.speed_mps)
         ok, leg = checker.path_free(pts, times)

@@ -181,3 +181,38 @@ def test_intruder_parked_on_the_goal_uploads_nothing_and_holds(tmp_path):
     assert last["mode"] == "GUIDED" and np.hypot(*last["vel_enu_mps"][:2]) < 0.5
     assert np.hypot(*(np.asarray(last["enu_m"][:2]) - goal)) > summary["protected_radius_m"]
     del frame
+
+
+def test_a_route_that_waits_keeps_the_vehicle_at_the_replan_point_until_it_is_due(
+    tmp_path, monkeypatch
+):
+    """The checked route hovers at the replan point P until its departure time; the vehicle
+    must not fly on earlier (it would fly the legs at unchecked times). The planner is made to
+    pick the waiting departure, so the wait is certain to be exercised."""
+    import companion.replan_loop as loop
+
+    real = loop.plan_route
+
+    def latest_departure_only(start, goal, options, *args, **kw):
+        return real(start, goal, options[-1:], *args, **kw)
+
+    monkeypatch.setattr(loop, "plan_route", latest_departure_only)
+    cfg = CompanionConfig()
+    cfg = replace(cfg, loop=replace(cfg.loop, wait_options_s=[15.0]))
+    summary, truth, events, _ = _fly(tmp_path, "crossing", cfg=cfg, max_wall_s=90.0)
+    assert summary["reached_goal"] and not summary["loss_of_separation"], summary
+    replans = [e for e in events if e["event"] == "replan"]
+    assert replans, [e["event"] for e in events]
+    for rp in replans:
+        ack = max(
+            u["t_vehicle_s"] for u in _uploads(events) if u["t_vehicle_s"] <= rp["t_vehicle_s"]
+        )
+        depart = rp["depart_s"]
+        assert depart - ack > 10.0  # every route waits: the wait is ahead when the mission lands
+        held = [r["ownship"] for r in truth if ack + 0.5 <= r["t_sim_s"] <= depart - 0.5]
+        assert held and {o["mode"] for o in held} == {"GUIDED"}
+        # Once there it hovers at P, not beyond it along the new route.
+        p = np.asarray(rp["replan_point_enu_m"])
+        assert np.hypot(*(np.asarray(held[-1]["enu_m"][:2]) - p)) < 5.0
+        resumed = [r for r in truth if depart - 0.5 <= r["t_sim_s"] <= depart + 2.0]
+        assert any(r["ownship"]["mode"] == "AUTO" for r in resumed)
