@@ -9,7 +9,7 @@
 2. Upload of a 30-item mission: ccrrt's mission client next to the plain pymavlink test client
    (sitl_tests/mav_client.py) in the same run.
 
-    python bench/replan_bench.py [--speedup 5] [--runs 3] [--uploads 30] [--events FILE]
+    python bench/replan_bench.py [--speedup 5] [--runs 4] [--seed 0] [--uploads 30] [--events FILE]
 """
 
 from __future__ import annotations
@@ -120,7 +120,7 @@ def replan_latencies(
         "waits_s": [round(e["wait_s"], 1) for e in replans],
         "trigger_to_ack_ms": [round(u["trigger_to_ack_ms"], 1) for u in uploads[1:]],
     }
-    latencies = list(stats.report_to_ack_ms)
+    latencies = list(zip(stats.report_to_ack_ms, stats.report_to_ack_attempts, strict=True))
     return latencies, info
 
 
@@ -166,7 +166,8 @@ def _p(values: list[float], q: float) -> float:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--speedup", type=float, default=5.0)
-    p.add_argument("--runs", type=int, default=3)
+    p.add_argument("--runs", type=int, default=4)
+    p.add_argument("--seed", type=int, default=0, help="seed of the first run (+1 per run)")
     p.add_argument("--uploads", type=int, default=30)
     p.add_argument("--events", metavar="FILE", help="write the companion's event log here")
     args = p.parse_args()
@@ -181,17 +182,23 @@ def main() -> int:
             f"{statistics.median(ref):.1f} ms, p95 {_p(ref, 95):.1f} ms | ratio "
             f"{statistics.median(ours) / statistics.median(ref):.2f} (target < 100 ms)"
         )
-    lat: list[float] = []
+    lat: list[tuple[float, int]] = []
     for run in range(args.runs):
         with tempfile.TemporaryDirectory() as tmp:
-            run_lat, info = replan_latencies(args.speedup, Path(tmp), run, args.events)
+            run_lat, info = replan_latencies(args.speedup, Path(tmp), args.seed + run, args.events)
         lat += run_lat
-        print(f"  run {run}: samples ms {[round(x) for x in run_lat]}  {info}")
+        print(f"  run {run}: samples (ms, attempts) {[(round(x), a) for x, a in run_lat]}  {info}")
+    first = [x for x, a in lat if a == 1]
+    every = [x for x, _ in lat]
     print(
         f"replan latency, report -> MISSION_ACK, 20 intruders, speedup {args.speedup:g}, "
-        f"{args.runs} runs: {len(lat)} samples, median {_p(lat, 50):.0f} ms, "
-        f"p95 {_p(lat, 95):.0f} ms, max {max(lat, default=float('nan')):.0f} ms"
-        f" (target p95 < 250 ms); planning budget {CompanionConfig().planning.time_budget_s:g} s"
+        f"{args.runs} runs, planning budget {CompanionConfig().planning.time_budget_s:g} s "
+        f"(target p95 < 250 ms):\n"
+        f"  a route found at the first attempt: {len(first)} samples, median {_p(first, 50):.0f}"
+        f" ms, p95 {_p(first, 95):.0f} ms, max {max(first, default=float('nan')):.0f} ms\n"
+        f"  every replan (no route at first: the vehicle holds, retries at later ticks):"
+        f" {len(every)} samples, median {_p(every, 50):.0f} ms, p95 {_p(every, 95):.0f} ms,"
+        f" max {max(every, default=float('nan')):.0f} ms"
     )
     return 0
 

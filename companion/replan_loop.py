@@ -134,7 +134,10 @@ class LoopStats:
     no_path: int = 0
     replan_latency_ms: list[float] = field(default_factory=list)
     report_to_ack_ms: list[float] = field(default_factory=list)
-    """Per replan set off by traffic: from the first report since the last passing check."""
+    """Per replan set off by traffic: from the first report accepted since the last passing
+    check, before the first attempt, to the MISSION_ACK (ms), however many attempts it took."""
+    report_to_ack_attempts: list[int] = field(default_factory=list)
+    """Replan attempts behind each report_to_ack_ms (more than 1: no route at first)."""
     upload_ms: list[float] = field(default_factory=list)
     reached_goal: bool = False
     mission_id: int = 0
@@ -166,7 +169,9 @@ class Companion:
         self._known_tracks: set[str] = set()
         self._no_path_reported = False
         self._holding = False  # sent to hold (replan point / safe action), no mission flown
-        self._hold_target: np.ndarray | None = None  # the no-route hold point being flown to
+        # Where the vehicle was last sent to hold, as the autopilot accepted it (None: no such
+        # point, e.g. after RTL); a replan while holding starts there.
+        self._hold_target: np.ndarray | None = None
         # A verified mission whose route leaves the replan point P at a later vehicle time:
         # (departure time s, P ENU m). The vehicle holds at P until then.
         self._departure: tuple[float, np.ndarray] | None = None
@@ -180,6 +185,11 @@ class Companion:
         # Wall time (Unix s) of the first traffic report accepted since the last check began:
         # the earliest report that can have made the route fail that check.
         self._report_since_check: float | None = None
+        self._report_lock = threading.Lock()  # the receive thread sets it, the monitor takes it
+        # The report behind the first replan attempt since the last successful one, and the
+        # attempts made since (a replan that finds no route is retried at later ticks).
+        self._trigger_report_unix: float | None = None
+        self._attempts = 0
         self._last_ack_unix: float | None = None
 
     # ------------------------------------------------------------------ setup
@@ -418,12 +428,15 @@ class Companion:
         self._holding = True
         try:
             if action == "rtl":
+                self._hold_target = None  # flying home: replans start from where it is
                 self.vehicle.set_mode(self.vehicle.mode_name("rtl"))
                 self.events.record("no_path", reason=reason, action=action)
                 return
             point, safe = self._hold_point()
+            self._hold_target = None  # until the autopilot has accepted it
             lat, lon, _ = self.frame.to_lla(np.array([point[0], point[1], 0.0]))
             self.vehicle.reposition(lat, lon, self.cfg.planning.alt_rel_m)
+            self._hold_target = point
             self.events.record(
                 "no_path", reason=reason, action=action, hold_point_enu_m=point, hold_checked=safe
             )
@@ -455,12 +468,10 @@ class Companion:
             times = np.array([0.0, max(t_arr, 1e-3), t_arr + hold_s])
             check = check_route(points, times, obstacles, self.cfg.planning)
             if check.free:
-                self._hold_target = c
                 return c, True
             if check.risk < best_risk:
                 best, best_risk = c, check.risk
         log.warning("no hold point passes the risk check; the least risky (bound %.2g)", best_risk)
-        self._hold_target = best
         return best, False
 
     # ---------------------------------------------------------------- phases
@@ -531,6 +542,9 @@ class Companion:
         """Hold at a point ahead, plan from it, check, upload, verify, resume (module docstring).
         ``report_unix``: when the traffic report that triggered it arrived (wall clock)."""
         t_trigger = time.monotonic()
+        self._attempts += 1
+        if self._trigger_report_unix is None:
+            self._trigger_report_unix = report_unix
         speed = self.cfg.planning.cruise_speed_mps
         pos = self._position_enu()
         now = self.clock.now_s()
@@ -560,6 +574,7 @@ class Companion:
         except VehicleCommandError as exc:
             # Without a confirmed hold no upload may start: ArduPilot would fly the items
             # as they are overwritten. The vehicle stays on its verified mission; retry.
+            self._hold_target = None
             log.error("could not put the vehicle on hold (%s); not uploading, will retry", exc)
             self.events.record("hold_failed", reason=reason, error=str(exc))
             return
@@ -589,15 +604,17 @@ class Companion:
         self.stats.replans += 1
         self.stats.replan_latency_ms.append(1e3 * latency)
         report_ms = None
-        if report_unix is not None:
-            report_ms = 1e3 * (self._last_ack_unix - report_unix)
+        if self._trigger_report_unix is not None:
+            report_ms = 1e3 * (self._last_ack_unix - self._trigger_report_unix)
             self.stats.report_to_ack_ms.append(report_ms)
+            self.stats.report_to_ack_attempts.append(self._attempts)
         self.events.record(
             "replan",
             reason=reason,
             mission_id=mission.mission_id,
             latency_ms=1e3 * latency,
             report_to_ack_ms=report_ms,
+            attempts=self._attempts,
             replan_point_enu_m=p_point,
             depart_s=route.epoch_s,
             wait_s=route.wait_s,
@@ -609,27 +626,32 @@ class Companion:
             mission.mission_id,
             route.epoch_s - self.clock.now_s(),
         )
+        self._trigger_report_unix, self._attempts = None, 0
         self._departure = (route.epoch_s, p_point)
-        self._depart_when_due()
+        self._depart_when_due(self._position_enu())  # checked just now
 
-    def _depart_when_due(self) -> bool:
-        """Resume the mission once its departure time from the replan point has come (the
-        vehicle holds at P until then). Returns True when it is still waiting."""
-        depart_s, _ = self._departure
-        if self.clock.now_s() < depart_s:
-            return True
+    def _departure_due_s(self, pos: np.ndarray) -> float:
+        """Vehicle time at which to resume the mission so that, flying to P (its first
+        waypoint) at cruise speed, the vehicle leaves P at the checked departure time."""
+        depart_s, p_point = self._departure
+        return depart_s - float(np.hypot(*(p_point - pos[:2]))) / self.cfg.planning.cruise_speed_mps
+
+    def _depart_when_due(self, pos: np.ndarray) -> None:
+        """Resume the mission (set current to the waypoint at P, mission mode) once its
+        departure is due; until then the vehicle holds at P. Call only after a passing check."""
+        if self.clock.now_s() < self._departure_due_s(pos):
+            return
         self._departure = None
         try:
             self.missions.set_current(self.mission.first_waypoint_seq)
             self.vehicle.set_mode(self.vehicle.mode_name("auto"), wait=False)
         except (MissionError, VehicleCommandError) as exc:
             log.error("could not resume the new mission: %s; vehicle is holding", exc)
-            return False
+            return
         self._holding = False
         self._hold_target = None
         self._no_path_reported = False
         self.events.record("depart", mission_id=self.mission.mission_id)
-        return False
 
     def _check_waiting_route(self, pos: np.ndarray) -> RouteCheck:
         """Check the route of a mission waiting to leave P: to P, hover there until the
@@ -675,15 +697,20 @@ class Companion:
                 log.info("goal reached")
             self.stats.reached_goal = True
             return state.on_ground or self.cfg.mission.final_action != "land"
-        report_unix, self._report_since_check = self._report_since_check, None
-        if self._departure is not None and self._depart_when_due():
+        with self._report_lock:
+            report_unix, self._report_since_check = self._report_since_check, None
+        if self._departure is not None:
             check = self._check_waiting_route(pos)
             self._last_risk = check.risk
-            if not check.free:
+            # Intruders that appear during the wait are in this check; none is "new" after it.
+            self._known_tracks = {t.track_id for t in self.manager.tracks()}
+            if check.free:
+                self._depart_when_due(pos)  # the mission's own check runs from the next tick
+            else:
                 self.events.record("trigger", free=False, bad_leg=check.bad_leg, risk=check.risk,
                                    waiting=True, mission_id=self.stats.mission_id)  # fmt: skip
                 self._departure = None
-                report_unix = report_unix or self._report_since_check
+                report_unix = report_unix or self._peek_report()
                 self.replan(
                     f"route waiting at the replan point failed on leg {check.bad_leg}", report_unix
                 )
@@ -709,7 +736,7 @@ class Companion:
                 obstacles=obstacle_records(obstacles),
             )
         if report_unix is None:  # a report that came in during this check made it fail
-            report_unix = self._report_since_check
+            report_unix = self._peek_report()
         if not check.free:
             self.replan(f"route risk check failed on leg {check.bad_leg}", report_unix)
         elif newcomer is not None:
@@ -761,7 +788,8 @@ class Companion:
                     break
                 timeout = period - (time.monotonic() - tick)
                 if self._departure is not None:  # leave the replan point on time
-                    wait_vehicle_s = self._departure[0] - self.clock.now_s()
+                    due_s = self._departure_due_s(self._position_enu())
+                    wait_vehicle_s = due_s - self.clock.now_s()
                     timeout = min(timeout, wait_vehicle_s / max(self.clock.rate, 1e-3))
                 self._wake.wait(max(0.0, timeout))
                 self._wake.clear()
@@ -773,6 +801,10 @@ class Companion:
             self.link.close()
         return self.stats
 
+    def _peek_report(self) -> float | None:
+        with self._report_lock:
+            return self._report_since_check
+
     def _on_traffic(self, msg: Any) -> None:
         """Receive thread, after intake: an accepted report wakes the monitor for a check at
         once (a new track always; updates at most every ``loop.report_check_interval_s``), so
@@ -781,8 +813,9 @@ class Companion:
         if accepted == self._n_accepted:
             return  # dropped, or not traffic
         self._n_accepted = accepted
-        if self._report_since_check is None:
-            self._report_since_check = time.time()
+        with self._report_lock:
+            if self._report_since_check is None:
+                self._report_since_check = time.time()
         n = len(self.manager)
         now = time.monotonic()
         if n > self._n_tracks or now - self._last_wake >= self.cfg.loop.report_check_interval_s:

@@ -420,6 +420,7 @@ class _Alternative:
     searched_s: float = 0.0  # wall time spent in the current search
     total_searched_s: float = 0.0  # ... and in all of its searches
     restarts: int = 0
+    earlier_iterations: int = 0  # of the searches dropped by restarts
 
     def total_s(self) -> float:
         """Added time + the best flight time found so far (inf without a solution)."""
@@ -440,12 +441,13 @@ def plan_alternatives(
     added_time_s: list[float] | None = None,
     checkers: list[RiskChecker] | None = None,
 ) -> tuple[int, PlanResult]:
-    """Plan several versions of one problem side by side, in one wall-clock budget, and return
-    the best: (index, result), or (-1, the first problem's "no path" result).
+    """Plan several versions of one problem side by side, in one wall-clock budget: (index,
+    result) of the chosen version, or (-1, a "no path" result) when none has a route.
 
     The versions differ in their obstacles' predictions, for instance departures delayed by
-    ``added_time_s[k]`` (a wait at the start). Versions are compared by added time + objective
-    (time to goal); one whose straight-line time cannot beat the best found is dropped. Their
+    ``added_time_s[k]`` (a wait at the start). They are ranked by added time + the best tree
+    cost (time to goal, before shortcutting), and the best whose path passes re-validation is
+    returned; one whose straight-line time cannot beat the best found is dropped early. Their
     searches take turns in chunks of about 2 ms, so a version without a solution costs a share of
     the budget instead of a whole one. The search stops at the budget, or ``cfg.refine_s`` after
     the first solution of any version once every version still able to arrive earlier has had
@@ -459,6 +461,8 @@ def plan_alternatives(
     a route, in 10-17 ms, where one 150 ms search did not).
     """
     cfg = cfg or PlannerConfig()
+    if not scenarios:
+        raise ValueError("plan_alternatives needs at least one scenario")
     added = [0.0] * len(scenarios) if added_time_s is None else [float(a) for a in added_time_s]
     alts = []
     for k, sc in enumerate(scenarios):
@@ -526,13 +530,15 @@ def _advance(alt: _Alternative, cfg: PlannerConfig, t0: float) -> None:
     """One chunk of about 2 ms of iterations (and no more than the budget left) for ``alt``."""
     search = alt.search
     if alt.first_s is None and cfg.restart_s is not None and alt.searched_s >= cfg.restart_s:
+        alt.earlier_iterations += search.iterations
         search = alt.search = _Search(alt.scenario, cfg, alt.checker)
         alt.searched_s = 0.0
         alt.restarts += 1
-    if search.iterations >= cfg.iterations or search.nodes >= search.pos.shape[0]:
+    left = cfg.iterations - alt.earlier_iterations - search.iterations  # over all restarts
+    if left <= 0 or search.nodes >= search.pos.shape[0]:
         alt.active = False
         return
-    n = min(alt.chunk, cfg.iterations - search.iterations)
+    n = min(alt.chunk, left)
     before, done_before = time.perf_counter(), search.iterations
     search.run(n, stop_on_first=alt.first_s is None)
     now = time.perf_counter()

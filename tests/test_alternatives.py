@@ -91,3 +91,16 @@ def test_every_version_infeasible_is_reported_with_the_restarts_it_took():
 def test_bad_search_limits_are_refused(field, value):
     with pytest.raises(ValueError, match=field):
         PlannerConfig(**{field: value})
+
+
+def test_the_iteration_limit_counts_every_restart():
+    """Without a time budget, restarts must not reset the iteration limit (it would never end
+    on a problem with no route)."""
+    sc = crossing_problem()
+    wall = GaussianObstacle(np.array([0.0, 1500.0]), np.diag([2000.0**2, 20.0**2]), name="wall")
+    blocked = build_scenario(sc.bounds, sc.start, sc.goal, sc.goal_radius, [wall], 0.025)
+    r = plan(blocked, config(iterations=2000, restart_s=0.002))
+    assert not r.feasible and "earlier searches" in r.reason
+    assert r.iterations < 2000  # the last search's share of the 2000
+    with pytest.raises(ValueError, match="at least one"):
+        plan_alternatives([], config())
