@@ -9,7 +9,7 @@
 2. Upload of a 30-item mission: ccrrt's mission client next to the plain pymavlink test client
    (sitl_tests/mav_client.py) in the same run.
 
-    python bench/replan_bench.py [--speedup 5] [--runs 4] [--seed 0] [--uploads 30] [--events FILE]
+    python bench/replan_bench.py [--speedup 5] [--runs 6] [--seed 0] [--uploads 30] [--events FILE]
 """
 
 from __future__ import annotations
@@ -166,7 +166,7 @@ def _p(values: list[float], q: float) -> float:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--speedup", type=float, default=5.0)
-    p.add_argument("--runs", type=int, default=4)
+    p.add_argument("--runs", type=int, default=6)
     p.add_argument("--seed", type=int, default=0, help="seed of the first run (+1 per run)")
     p.add_argument("--uploads", type=int, default=30)
     p.add_argument("--events", metavar="FILE", help="write the companion's event log here")

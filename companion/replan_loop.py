@@ -17,9 +17,10 @@ or a new intruder is predicted to pass near the route, replan:
    searched side by side; the earliest arrival wins. Check the whole route [vehicle, P, wait at
    P until the epoch, new waypoints] again against the freshest predictions, then upload it
    (retried whole until its deadline), download it and compare item for item.
-4. Keep holding at P until the epoch (re-checking the route at every tick meanwhile), then set
-   the current item to the waypoint at P and resume the mission mode. The vehicle flies exactly
-   the checked legs at the checked times.
+4. Keep holding at P (re-checking the route at every tick meanwhile) until flying on at cruise
+   speed would leave P at the epoch, then, after a passing check, set the current item to the
+   waypoint at P and resume the mission mode. The vehicle flies the checked legs at the checked
+   times (up to its acceleration from a hover, which the constant-speed model leaves out).
 
 No feasible route: the configured safe action (hold position, or RTL), a log line and a
 STATUSTEXT, and a new attempt at every monitor tick. No mission is uploaded without a passing
