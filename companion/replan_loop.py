@@ -191,7 +191,6 @@ class Companion:
         # attempts made since (a replan that finds no route is retried at later ticks).
         self._trigger_report_unix: float | None = None
         self._attempts = 0
-        self._last_ack_unix: float | None = None
 
     # ------------------------------------------------------------------ setup
 
@@ -348,7 +347,7 @@ class Companion:
             try:
                 report = self.missions.upload(mission.items, deadline_s=deadline - t0)
                 ack_ms = 1e3 * (time.monotonic() - t_trigger)
-                ack_unix = self._last_ack_unix = time.time()
+                ack_unix = time.time()
                 stored = self.missions.download()
                 if len(stored) != len(mission.items) or not all(
                     a.matches(b) for a, b in zip(mission.items, stored, strict=False)
@@ -542,7 +541,7 @@ class Companion:
     def replan(self, reason: str, report_unix: float | None = None) -> None:
         """Hold at a point ahead, plan from it, check, upload, verify, resume (module docstring).
         ``report_unix``: when the traffic report that triggered it arrived (wall clock)."""
-        t_trigger = time.monotonic()
+        t_trigger, t_trigger_unix = time.monotonic(), time.time()
         self._attempts += 1
         if self._trigger_report_unix is None:
             self._trigger_report_unix = report_unix
@@ -606,7 +605,7 @@ class Companion:
         self.stats.replan_latency_ms.append(1e3 * latency)
         report_ms = None
         if self._trigger_report_unix is not None:
-            report_ms = 1e3 * (self._last_ack_unix - self._trigger_report_unix)
+            report_ms = 1e3 * (t_trigger_unix - self._trigger_report_unix + latency)
             self.stats.report_to_ack_ms.append(report_ms)
             self.stats.report_to_ack_attempts.append(self._attempts)
         self.events.record(

@@ -479,10 +479,8 @@ def plan_alternatives(
             alt.active = False
         alts.append(alt)
     T.seed_rng(cfg.seed)
+    _drop_beaten(alts, cfg.speed_mps)  # a known straight line is at least as good
     for alt in alts:
-        best = min(a.total_s() for a in alts)
-        if alt.active and alt.bound_s(cfg.speed_mps) >= best:
-            alt.active = False  # a known straight line is at least as good
         if alt.active:
             alt.search = _Search(alt.scenario, cfg, alt.checker)
     t0 = time.perf_counter()
@@ -498,10 +496,7 @@ def plan_alternatives(
         firsts = [a.first_s for a in alts if a.first_s is not None]
         if firsts and first_any is None:
             first_any = min(firsts)
-        best = min(a.total_s() for a in alts)
-        for alt in alts:
-            if alt.active and alt.bound_s(cfg.speed_mps) >= best:
-                alt.active = False
+        _drop_beaten(alts, cfg.speed_mps)
         if cfg.time_budget_s is not None and now >= cfg.time_budget_s:
             break
         if cfg.stop_on_first and first_any is not None:
@@ -524,6 +519,14 @@ def plan_alternatives(
                 return k, result
             failures.append(result)
     return -1, failures[0]  # every version was searched: none had a straight line to beat
+
+
+def _drop_beaten(alts: list[_Alternative], speed_mps: float) -> None:
+    """Stop searching the versions that cannot arrive before the best route found so far."""
+    best = min(a.total_s() for a in alts)
+    for alt in alts:
+        if alt.active and alt.bound_s(speed_mps) >= best:
+            alt.active = False
 
 
 def _advance(alt: _Alternative, cfg: PlannerConfig, t0: float) -> None:
