@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import binomtest
 
+from companion.apps.demo import DemoScenario, run_demo
 from companion.config import CompanionConfig
-from companion.demo import DemoScenario, run_demo
 
 GOAL = (0.0, 800.0)
 CRUISE = 10.0
@@ -77,7 +77,7 @@ def main() -> int:
             wd = Path(tmp)
             (wd / "traffic.json").write_text(json.dumps(encounter(rng)))
             sc = DemoScenario(str(wd / "traffic.json"), GOAL, "ardupilot")
-            summary, truth, _, _ = run_demo(sc, args.speedup, run, cfg, wd, max_wall_s=60.0)
+            summary, truth, _, _ = run_demo(sc, args.speedup, run, cfg, wd, max_s=600.0)
         own = np.array([r["ownship"]["enu_m"][:2] for r in truth if r["ownship"].get("armed")])
         flown = float(np.linalg.norm(np.diff(own, axis=0), axis=1).sum()) if len(own) > 1 else 0
         losses += summary["loss_of_separation"]

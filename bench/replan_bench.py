@@ -25,10 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.apps.demo import DEFAULT_HOME, SimProcess
 from companion.config import CompanionConfig
-from companion.demo import DEFAULT_HOME, SimProcess
 from companion.geodesy import EnuFrame
-from companion.replan_loop import Companion, event_json
+from companion.guidance.events import event_json
+from companion.guidance.runner import Companion
 
 CRUISE_MPS = 10.0
 TAKEOFF_S = 14.0
@@ -125,9 +126,9 @@ def replan_latencies(
 
 
 def upload_times(n_uploads: int, workdir: Path) -> tuple[list[float], list[float]]:
-    from companion.link import MavLink
-    from companion.mission_client import MissionClient
-    from companion.mission_items import build_mission
+    from companion.mavlink.link import MavLink
+    from companion.mavlink.mission_client import MissionClient
+    from companion.mavlink.mission_items import build_mission
     from sitl_tests.mav_client import Client, waypoint_items
 
     home = ",".join(str(x) for x in DEFAULT_HOME)

@@ -33,25 +33,30 @@ import numpy as np
 from filterpy.kalman import predict as kf_predict
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from companion.clock import VehicleClock
 from companion.config import CompanionConfig, LinkConfig
 from companion.geodesy import EnuFrame
-from companion.link import MavLink
-from companion.measurement import Measurement
-from companion.track_manager import TrackManager
-from companion.tracking import HORIZONTAL, cv_transition, process_noise, process_noise_blocks
-from companion.traffic_service import TrafficService
+from companion.mavlink.link import MavLink
+from companion.mavlink.timebase import WallTimebase
+from companion.traffic.measurement import Measurement
+from companion.traffic.service import TrafficService
+from companion.traffic.track_manager import TrackManager
+from companion.traffic.tracking import (
+    HORIZONTAL,
+    cv_transition,
+    process_noise,
+    process_noise_blocks,
+)
 
 HOME = (-35.363261, 149.165230, 584.0)
 
 
-class SimTime:
-    """Monotonic time the bench advances with the traffic it feeds."""
+class SimTime(WallTimebase):
+    """A timebase the bench advances with the traffic it feeds."""
 
     def __init__(self) -> None:
         self.t = 0.0
 
-    def __call__(self) -> float:
+    def monotonic(self) -> float:
         return self.t
 
 
@@ -116,7 +121,7 @@ def run_intake(
     cfg = CompanionConfig()
     cfg.tracking.max_tracks = 1000
     cfg.intake.reference = ",".join(map(str, HOME))
-    link = MavLink(LinkConfig(connect="udpin:127.0.0.1:0"), VehicleClock(monotonic=sim_t), sim_t)
+    link = MavLink(LinkConfig(connect="udpin:127.0.0.1:0"), sim_t)
     link.open()
     service = None
     if stage != "dispatch":

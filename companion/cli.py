@@ -15,10 +15,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "validate": ("planner.cli", "Monte Carlo check of a plan's risk bound"),
     "optimum": ("planner.cli", "reference optimum cost of a static scenario"),
     "figures": ("planner.cli", "write the paper's figures 1-5 as PNG"),
-    "sim": ("sitl_tests.sim", "run the simulated MAVLink autopilot with traffic"),
-    "track": ("companion.track_cli", "connect and show Kalman tracks of traffic"),
-    "companion": ("companion.run_cli", "plan, upload, monitor and replan a mission"),
-    "demo": ("companion.demo", "simulated autopilot + traffic + companion, end to end"),
+    "sim": ("sitl_tests.sim.server", "run the simulated MAVLink autopilot with traffic"),
+    "track": ("companion.apps.track", "connect and show Kalman tracks of traffic"),
+    "companion": ("companion.apps.run", "plan, upload, monitor and replan a mission"),
+    "demo": ("companion.apps.demo", "simulated autopilot + traffic + companion, end to end"),
 }
 
 

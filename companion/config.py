@@ -201,6 +201,14 @@ class PlanningConfig:
     shortcut_budget_s: float = 0.01
     """Wall-clock limit on shortcutting a planned route (each shortcut is checked exactly)."""
     max_iterations: int = 20_000
+    executor: str = "process"
+    """Where plans are computed: "process" (a worker process: the MAVLink receive thread never
+    waits for the planner) or "inline" (in the companion's own process)."""
+    work_rate_hz: float | None = None
+    """Count the planning budgets (time_budget_s, refine_s, restart_s, shortcut_budget_s) in
+    planner work instead of wall seconds: iterations / work_rate_hz. The same seed then gives
+    the same route on any machine and under any load (the lock-step simulation uses it);
+    None: wall seconds, the latency a real flight needs."""
     check_dt_s: float = 0.5
     """Time step of the moving-obstacle checks (the check is continuous between steps)."""
     margin_m: float = 1000.0
@@ -223,22 +231,29 @@ class MissionConfig:
     """What the mission does at the goal: "land", "loiter" or "rtl"."""
     takeoff_climb_mps: float = 2.5
     """Assumed climb rate while taking off (ArduCopter WPNAV_SPEED_UP default), for timing."""
+    takeoff_mission_alt_m: float = 3.0
+    """After a GUIDED take-off (ArduCopter), the mission mode is entered above this height (m
+    above home); the mission's take-off item finishes the climb."""
     step_timeout_s: float = 1.5
     item_timeout_s: float = 0.25
     retries: int = 5
     upload_deadline_s: float = 30.0
-    """A failed upload is retried whole until this deadline (wall seconds)."""
+    """One upload attempt (MISSION_COUNT to the verifying download) ends by this deadline
+    (timebase seconds: wall, or sim seconds in lock-step)."""
+    upload_retries: int = 3
+    """A failed upload is tried again this many times, after growing pauses
+    (loop.retry_pause_s, doubling); then the safe action (loop.no_path_action) follows."""
     uploader: str = "pymavlink"
     """"pymavlink" or "mavsdk" (MAVSDK-Python 4.x MissionRaw)."""
     mavsdk_connect: str | None = None
     """MAVSDK connection URL for the mavsdk uploader (e.g. udpout://127.0.0.1:14550); None
-    derives it from link.connect with companion.mavsdk_uploader.mavsdk_url (not possible for
+    derives it from link.connect with companion.mavlink.mavsdk_uploader.mavsdk_url (not possible for
     udpin:, whose port the link holds: give MAVSDK a port of its own)."""
 
 
 @dataclass
 class LoopConfig:
-    """The plan -> upload -> monitor -> replan loop (companion/replan_loop.py)."""
+    """The plan -> upload -> monitor -> replan loop (companion/guidance/machine.py, runner.py)."""
 
     monitor_hz: float = 2.0
     no_path_action: str = "hold"
@@ -254,6 +269,18 @@ class LoopConfig:
     new track always does. Bounds the replan latency from a report without a check per report."""
     hold_check_s: float = 30.0
     """How long a hold point must stay clear of every risk domain (vehicle seconds)."""
+    settle_s: float = 5.0
+    """On the ground, wait this long (vehicle s) after asking for the traffic streams before the
+    first plan, so that it sees the traffic that is there (ADS-B reports come at about 1 Hz)."""
+    retry_pause_s: float = 1.0
+    """First pause (vehicle s) before retrying a refused or failed step (upload, arming, mode);
+    it doubles with each further failure, up to 16 s."""
+    takeoff_timeout_s: float = 20.0
+    """Armed in the mission mode but still on the ground after this long (vehicle s): disarm,
+    retry later."""
+    connect_timeout_s: float = 60.0
+    """Time (timebase s) to find the autopilot, a position fix and its home; requests are
+    repeated with growing pauses meanwhile."""
     fly: bool = False
     """Arm, take off and switch to the mission mode after the first upload."""
     event_log: str | None = None
@@ -378,6 +405,7 @@ def _validate_loop_sections(cfg: CompanionConfig, where: str) -> None:
         "planning.brake_decel_mps2": planning.brake_decel_mps2,
         "mission.acceptance_radius_m": mission.acceptance_radius_m,
         "mission.takeoff_climb_mps": mission.takeoff_climb_mps,
+        "mission.takeoff_mission_alt_m": mission.takeoff_mission_alt_m,
         "mission.step_timeout_s": mission.step_timeout_s,
         "mission.item_timeout_s": mission.item_timeout_s,
         "mission.upload_deadline_s": mission.upload_deadline_s,
@@ -385,6 +413,12 @@ def _validate_loop_sections(cfg: CompanionConfig, where: str) -> None:
         "loop.report_check_interval_s": loop.report_check_interval_s,
         "loop.hold_check_s": loop.hold_check_s,
     }
+    positive["loop.settle_s"] = loop.settle_s + 1e-9 if loop.settle_s == 0 else loop.settle_s
+    positive["loop.retry_pause_s"] = loop.retry_pause_s
+    positive["loop.takeoff_timeout_s"] = loop.takeoff_timeout_s
+    positive["loop.connect_timeout_s"] = loop.connect_timeout_s
+    if planning.work_rate_hz is not None:
+        positive["planning.work_rate_hz"] = planning.work_rate_hz
     for i, wait in enumerate(loop.wait_options_s):
         positive[f"loop.wait_options_s[{i}]"] = wait
     for name, value in positive.items():
@@ -399,13 +433,16 @@ def _validate_loop_sections(cfg: CompanionConfig, where: str) -> None:
     choices = {
         "mission.final_action": (mission.final_action, ("land", "loiter", "rtl")),
         "mission.uploader": (mission.uploader, ("pymavlink", "mavsdk")),
+        "planning.executor": (planning.executor, ("process", "inline")),
         "loop.no_path_action": (loop.no_path_action, ("hold", "rtl")),
     }
     for name, (value, allowed) in choices.items():
         if value not in allowed:
             raise ConfigError(f"{where}: {name} must be one of {', '.join(allowed)}, got {value!r}")
-    if mission.retries < 0:
-        raise ConfigError(f"{where}: mission.retries must be >= 0, got {mission.retries}")
+    for name, count in (("mission.retries", mission.retries),
+                        ("mission.upload_retries", mission.upload_retries)):  # fmt: skip
+        if count < 0:
+            raise ConfigError(f"{where}: {name} must be >= 0, got {count}")
     for name, value in (
         ("planning.refine_s", planning.refine_s),
         ("planning.shortcut_budget_s", planning.shortcut_budget_s),

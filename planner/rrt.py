@@ -50,6 +50,10 @@ class PlannerConfig:
     # CC-RRT* only: grow CC-RRT (no choose-parent, no rewiring) until the first solution.
     explore_first: bool = False
     max_nodes: int = 400_000
+    # Budgets (time_budget_s, refine_s, restart_s, shortcut_budget_s) on the wall clock (None),
+    # or counted in work, as work units / work_rate_hz seconds (a unit: one tree iteration or
+    # one leg checked while shortcutting): then the same seed gives the same path on any machine.
+    work_rate_hz: float | None = None
 
     def __post_init__(self) -> None:
         if self.algorithm not in ("rrtstar", "rrt"):
@@ -70,6 +74,26 @@ class PlannerConfig:
             raise ValueError(f"speed_mps must be > 0, got {self.speed_mps}")
         if self.eta is not None and not self.eta > 0.0:
             raise ValueError(f"eta must be > 0, got {self.eta}")
+        if self.work_rate_hz is not None and not self.work_rate_hz > 0.0:
+            raise ValueError(f"work_rate_hz must be > 0, got {self.work_rate_hz}")
+
+
+class BudgetClock:
+    """Seconds of search for the budgets: wall time, or work done / ``work_rate_hz``."""
+
+    def __init__(self, work_rate_hz: float | None = None) -> None:
+        self.work_rate_hz = work_rate_hz
+        self.work = 0
+        self._t0 = time.perf_counter()
+
+    def now(self) -> float:
+        if self.work_rate_hz is None:
+            return time.perf_counter() - self._t0
+        return self.work / self.work_rate_hz
+
+    def add(self, units: int) -> None:
+        """Count ``units`` of work (iterations, legs checked)."""
+        self.work += units
 
 
 @dataclass
@@ -100,6 +124,7 @@ class PlanResult:
     delta: float
     reason: str | None
     tree: Tree | None = field(default=None, repr=False)
+    clock_s: float = 0.0  # the budget clock's seconds used: wall, or work / work_rate_hz
 
     @classmethod
     def infeasible(cls, reason: str, **common) -> PlanResult:
@@ -288,17 +313,25 @@ def _free(
     leg: int,
     a: np.ndarray,
     b: np.ndarray,
+    clock: BudgetClock | None = None,
 ) -> bool:
     """Is ``cand`` feasible, given that its legs before ``leg`` are unchanged (same points, flown
     at the same times) and a-b is its one new segment? With moving obstacles every leg from
-    ``leg`` on is flown at new times, so all of them are re-checked; with static ones only a-b."""
+    ``leg`` on is flown at new times, so all of them are re-checked; with static ones only a-b.
+    The legs checked are counted on ``clock``."""
     if checker.has_moving:
         times = path_times(cand, speed_mps)
+        if clock is not None:
+            clock.add(len(cand) - 1 - leg)
         return checker.path_free(cand[leg:], times[leg:])[0]
+    if clock is not None:
+        clock.add(1)
     return checker.edge_free(a, b, 0.0, 0.0)
 
 
-def prune_vertices(points: np.ndarray, checker: RiskChecker, speed_mps: float) -> np.ndarray:
+def prune_vertices(
+    points: np.ndarray, checker: RiskChecker, speed_mps: float, clock: BudgetClock | None = None
+) -> np.ndarray:
     """Greedy visibility pass: from each kept vertex jump to the farthest vertex it sees directly.
 
     Removes needless (for instance collinear) vertices, which random shortcuts cannot, since they
@@ -309,7 +342,7 @@ def prune_vertices(points: np.ndarray, checker: RiskChecker, speed_mps: float) -
     while i < len(pts) - 2:
         for j in range(len(pts) - 1, i + 1, -1):
             cand = np.vstack([pts[: i + 1], pts[j:]])
-            if _free(cand, checker, speed_mps, i, pts[i], pts[j]):
+            if _free(cand, checker, speed_mps, i, pts[i], pts[j], clock):
                 pts = cand
                 break
         i += 1
@@ -323,18 +356,21 @@ def shortcut(
     rounds: int,
     rng: np.random.Generator,
     budget_s: float | None = None,
+    clock: BudgetClock | None = None,
 ) -> np.ndarray:
     """Shorten a feasible path by straight shortcuts between points along it (not only vertices).
 
     A shortcut is kept only if the whole path stays free at the times it is then flown (a shorter
     path arrives earlier everywhere after the shortcut, so with moving obstacles the later legs are
     re-checked too). Every candidate is checked exactly; the result is feasible by construction.
-    ``budget_s`` (wall clock) ends the random rounds early; both vertex-pruning passes still run.
+    ``budget_s`` (on ``clock``: wall seconds by default) ends the random rounds early; both
+    vertex-pruning passes still run.
     """
-    deadline = math.inf if budget_s is None else time.perf_counter() + budget_s
-    pts = prune_vertices(points.copy(), checker, speed_mps)
+    clock = clock or BudgetClock()
+    deadline = math.inf if budget_s is None else clock.now() + budget_s
+    pts = prune_vertices(points.copy(), checker, speed_mps, clock)
     for _ in range(rounds):
-        if len(pts) < 3 or time.perf_counter() >= deadline:
+        if len(pts) < 3 or clock.now() >= deadline:
             break
         seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
         cum = np.concatenate([[0.0], np.cumsum(seg)])
@@ -353,9 +389,9 @@ def shortcut(
         cand = cand[keep]
         if path_length(cand) >= cum[-1] - 1e-12:
             continue
-        if _free(cand, checker, speed_mps, i, pu, pv):
+        if _free(cand, checker, speed_mps, i, pu, pv, clock):
             pts = cand
-    return prune_vertices(pts, checker, speed_mps)
+    return prune_vertices(pts, checker, speed_mps, clock)
 
 
 def _direct_path(scenario: Scenario, checker: RiskChecker, speed_mps: float) -> np.ndarray | None:
@@ -483,7 +519,8 @@ def plan_alternatives(
     for alt in alts:
         if alt.active:
             alt.search = _Search(alt.scenario, cfg, alt.checker)
-    t0 = time.perf_counter()
+    t_wall = time.perf_counter()
+    clock = BudgetClock(cfg.work_rate_hz)
     for alt in alts:
         if alt.search is not None and alt.search.best_cost_s < np.inf:
             alt.first_s = 0.0
@@ -491,8 +528,8 @@ def plan_alternatives(
     while any(a.active for a in alts):
         for alt in alts:
             if alt.active:
-                _advance(alt, cfg, t0)
-        now = time.perf_counter() - t0
+                _advance(alt, cfg, clock)
+        now = clock.now()
         firsts = [a.first_s for a in alts if a.first_s is not None]
         if firsts and first_any is None:
             first_any = min(firsts)
@@ -507,14 +544,16 @@ def plan_alternatives(
             tried = cfg.restart_s or 0.0
             if all(a.total_searched_s >= tried or a.first_s is not None for a in alts if a.active):
                 break
-    elapsed = time.perf_counter() - t0
+    elapsed = time.perf_counter() - t_wall
     failures = []
     for k in sorted(range(len(alts)), key=lambda k: alts[k].total_s()):
         alt = alts[k]
         if alt.result is not None:
+            alt.result.clock_s = clock.now()
             return k, alt.result
         if alt.search is not None:
-            result = _finish(alt, cfg, elapsed)
+            result = _finish(alt, cfg, elapsed, clock)
+            result.clock_s = clock.now()
             if result.feasible:
                 return k, result
             failures.append(result)
@@ -529,7 +568,7 @@ def _drop_beaten(alts: list[_Alternative], speed_mps: float) -> None:
             alt.active = False
 
 
-def _advance(alt: _Alternative, cfg: PlannerConfig, t0: float) -> None:
+def _advance(alt: _Alternative, cfg: PlannerConfig, clock: BudgetClock) -> None:
     """One chunk of about 2 ms of iterations (and no more than the budget left) for ``alt``."""
     search = alt.search
     if alt.first_s is None and cfg.restart_s is not None and alt.searched_s >= cfg.restart_s:
@@ -542,22 +581,25 @@ def _advance(alt: _Alternative, cfg: PlannerConfig, t0: float) -> None:
         alt.active = False
         return
     n = min(alt.chunk, left)
-    before, done_before = time.perf_counter(), search.iterations
+    before, done_before = clock.now(), search.iterations
     search.run(n, stop_on_first=alt.first_s is None)
-    now = time.perf_counter()
+    clock.add(search.iterations - done_before)
+    now = clock.now()
     alt.searched_s += now - before
     alt.total_searched_s += now - before
     rate = max(search.iterations - done_before, 1) / max(now - before, 1e-6)
     alt.chunk = int(min(max(rate * 0.002, 16), 20_000))
     if alt.first_s is None and search.best_cost_s < np.inf:
-        alt.first_s = now - t0
+        alt.first_s = now
         if cfg.explore_first:
             alt.chunk = 16  # rewiring from now on: iterations cost more, measure afresh
     if cfg.time_budget_s is not None:
-        alt.chunk = max(1, min(alt.chunk, int(rate * (cfg.time_budget_s - (now - t0))) + 1))
+        alt.chunk = max(1, min(alt.chunk, int(rate * (cfg.time_budget_s - now)) + 1))
 
 
-def _finish(alt: _Alternative, cfg: PlannerConfig, elapsed: float) -> PlanResult:
+def _finish(
+    alt: _Alternative, cfg: PlannerConfig, elapsed: float, clock: BudgetClock
+) -> PlanResult:
     """Extract, re-validate and shortcut the best path of ``alt``'s search."""
     search, scenario, checker = alt.search, alt.scenario, alt.checker
     tree = Tree(
@@ -601,6 +643,7 @@ def _finish(alt: _Alternative, cfg: PlannerConfig, elapsed: float) -> PlanResult
             cfg.shortcut_rounds,
             np.random.default_rng(cfg.seed),
             cfg.shortcut_budget_s,
+            clock,
         )
         times = path_times(pts, cfg.speed_mps)
         ok, leg = checker.path_free(pts, times)

@@ -1,7 +1,7 @@
 """The companion flown end to end against the simulated autopilot over UDP (issue 5).
 
 Each test starts its own sim process (free loopback port, stopped afterwards) through
-``companion.demo.run_demo`` and judges the flight by the sim's truth file, not the companion's
+``companion.apps.demo.run_demo`` and judges the flight by the sim's truth file, not the companion's
 belief.
 """
 
@@ -14,16 +14,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from companion.apps.demo import DEFAULT_HOME, SCENARIOS, DemoScenario, run_demo
 from companion.config import CompanionConfig
-from companion.demo import DEFAULT_HOME, SCENARIOS, DemoScenario, run_demo
 from companion.geodesy import EnuFrame
 
 SPEEDUP = 20.0
 
 
-def _fly(tmp_path, scenario, speedup=SPEEDUP, max_wall_s=60.0, cfg=None, **kw):
+def _fly(tmp_path, scenario, speedup=SPEEDUP, max_s=600.0, cfg=None, **kw):
     cfg = cfg or CompanionConfig()
-    return run_demo(scenario, speedup, 1, cfg, tmp_path, max_wall_s=max_wall_s, **kw)
+    return run_demo(scenario, speedup, 1, cfg, tmp_path, max_s=max_s, **kw)
 
 
 def _uploads(events):
@@ -116,7 +116,7 @@ def test_lossy_link_and_a_rejected_upload(tmp_path):
         tmp_path,
         "crossing",
         speedup=speedup,
-        max_wall_s=120.0,
+        max_s=600.0,
         faults="loss=0.2,reject_upload=1",
         rerequest_s=1.0 * speedup,
     )
@@ -171,7 +171,7 @@ def test_intruder_parked_on_the_goal_uploads_nothing_and_holds(tmp_path):
     traffic = tmp_path / "parked.json"
     traffic.write_text(json.dumps(parked))
     sc = DemoScenario(str(traffic), goal, "ardupilot")
-    summary, truth, events, _ = _fly(tmp_path, sc, max_wall_s=12.0)
+    summary, truth, events, _ = _fly(tmp_path, sc, max_s=240.0)
     assert not summary["reached_goal"]
     assert any(e["event"] == "no_path" and "goal" in e["reason"] for e in events)
     appeared = min(e["t_vehicle_s"] for e in events if e["event"] == "no_path")
@@ -189,17 +189,21 @@ def test_a_route_that_waits_keeps_the_vehicle_at_the_replan_point_until_it_is_du
     """The checked route hovers at the replan point P until its departure time; the vehicle
     must not fly on earlier (it would fly the legs at unchecked times). The planner is made to
     pick the waiting departure, so the wait is certain to be exercised."""
-    import companion.replan_loop as loop
+    import companion.guidance.executor as executor
 
-    real = loop.plan_route
+    real = executor.plan_route
 
     def latest_departure_only(start, goal, options, *args, **kw):
         return real(start, goal, options[-1:], *args, **kw)
 
-    monkeypatch.setattr(loop, "plan_route", latest_departure_only)
+    monkeypatch.setattr(executor, "plan_route", latest_departure_only)
     cfg = CompanionConfig()
-    cfg = replace(cfg, loop=replace(cfg.loop, wait_options_s=[15.0]))
-    summary, truth, events, _ = _fly(tmp_path, "crossing", cfg=cfg, max_wall_s=90.0)
+    cfg = replace(
+        cfg,
+        loop=replace(cfg.loop, wait_options_s=[15.0]),
+        planning=replace(cfg.planning, executor="inline"),
+    )
+    summary, truth, events, _ = _fly(tmp_path, "crossing", cfg=cfg, max_s=600.0)
     assert summary["reached_goal"] and not summary["loss_of_separation"], summary
     replans = [e for e in events if e["event"] == "replan"]
     assert replans, [e["event"] for e in events]

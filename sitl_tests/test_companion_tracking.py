@@ -1,10 +1,11 @@
 """The companion's tracker over a real socket against the simulated endpoint's traffic.
 
-``ccrrt track`` (run as its own process, as a user would) connects to the sim (speedup 5), tracks
-four intruders (a straight ADS-B aircraft, a turning ADS-B helicopter at 2 Hz with velocity
-dropouts and stale repeats, one that appears 15 sim s in, and a MAVLink vehicle) for ~40 sim s,
-and writes a snapshot every 0.25 wall s plus its final JSON. Against the truth file, interpolated
-to each snapshot's time_unix:
+The traffic service (intake + tracks, as ``ccrrt track`` runs it) connects to the sim in lock-step
+(``sitl_tests/sim/lockstep.py``: sim time advances only as the test lets it, so a loaded machine
+changes nothing), tracks four intruders (a straight ADS-B aircraft, a turning ADS-B helicopter at
+2 Hz with velocity dropouts and stale repeats, one that appears 15 sim s in, and a MAVLink
+vehicle) for 40 sim s, and takes a snapshot every 0.25 sim s. Against the truth file,
+interpolated to each snapshot's time_unix:
 
 * every intruder present in the truth at the final instant has a track, and no other track exists;
 * in the final snapshot every track's horizontal position is within its 3-sigma ellipse
@@ -18,7 +19,7 @@ traffic file states, and process noise q = 0.05 m^2/s^3 (the aircraft's white-no
 the helicopter (its 0.1 PSD plus a 3 deg/s turn at ~11 m/s: 0.59 m/s^2 for 15 s, white-noise
 equivalent at 1 s of 0.13, rounded up).
 
-This file does not import companion/ (sitl_tests stays independent): it runs the CLI.
+``ccrrt track`` itself runs once in real time, as a user would (the smoke test at the end).
 """
 
 from __future__ import annotations
@@ -26,11 +27,16 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import tomllib
 
 import numpy as np
 import pymap3d
 
+from companion.config import config_from_dict
+from companion.mavlink.link import MavLink
+from companion.traffic.service import TrafficService
 from sitl_tests.conftest import HOME, HOME_ARG, REPO
+from sitl_tests.sim.lockstep import LockstepTimebase
 
 CHI2_2DOF_3SIGMA = 11.829  # chi2.ppf(0.9973, 2)
 
@@ -100,30 +106,40 @@ def _nees(track: dict, truth_en: np.ndarray) -> float:
     return float(err @ np.linalg.solve(np.array(track["cov_en_m2"]), err))
 
 
+def _lockstep_snapshots(sim, config_text: str, seconds: float, every_s: float) -> list[dict]:
+    cfg = config_from_dict(tomllib.loads(config_text))
+    cfg.link.connect = f"udpout:127.0.0.1:{sim.port}"
+    cfg.intake.reference = HOME_ARG
+    timebase = LockstepTimebase()
+    link = MavLink(cfg.link, timebase)
+    timebase.bind(link)
+    link.open().start()
+    try:
+        link.wait_autopilot(10.0)
+        service = TrafficService(cfg, link)
+        snaps = []
+        while timebase.monotonic() < seconds:
+            timebase.sleep(every_s)
+            snaps.append(service.snapshot())
+        timebase.sleep(0.5)  # the truth file goes on a little past the last snapshot
+        return snaps
+    finally:
+        link.close()
+
+
 def test_tracks_match_truth_within_three_sigma(start_sim, tmp_path):
     traffic = tmp_path / "traffic.json"
     traffic.write_text(json.dumps(TRAFFIC))
-    config = tmp_path / "ccrrt.toml"
-    config.write_text(CONFIG)
     truth = tmp_path / "truth.jsonl"
-    out_json, snaps = tmp_path / "tracks.json", tmp_path / "snapshots.jsonl"
-    sim = start_sim("--speedup", "5", "--traffic", str(traffic), "--truth", str(truth),
+    sim = start_sim("--lockstep", "--traffic", str(traffic), "--truth", str(truth),
                     "--seed", "4")  # fmt: skip
-    cmd = [
-        sys.executable, "-m", "companion.cli", "track", "--connect",
-        f"udpout:127.0.0.1:{sim.port}", "--duration", "8", "--json", str(out_json),
-        "--jsonl", str(snaps), "--refresh", "0.25", "--config", str(config),
-        "--reference", HOME_ARG, "--quiet",
-    ]  # fmt: skip
-    result = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=60)
+    snaps = _lockstep_snapshots(sim, CONFIG, 40.0, 0.25)
     sim.stop()
-    assert result.returncode == 0, result.stderr
 
     records = [json.loads(line) for line in truth.read_text().splitlines()]
     times = np.array([r["time_unix"] for r in records])
-    final = json.loads(out_json.read_text())
+    final = snaps[-1]
     assert final["reference"] == {"lat": HOME[0], "lon": HOME[1], "alt": HOME[2]}
-    assert set(final["counters"]) == {"accepted", "dropped"}
     assert final["counters"]["accepted"] > 100
     assert not {"malformed", "internal_error"} & set(final["counters"]["dropped"])
 
@@ -136,8 +152,6 @@ def test_tracks_match_truth_within_three_sigma(start_sim, tmp_path):
         err = float(np.linalg.norm(truth_now[track["id"]] - _track_en(track)))
         sigma = float(np.sqrt(np.linalg.eigvalsh(np.array(track["cov_en_m2"])).max()))
         report.append(f"{track['id']}: error {err:.1f} m, 1-sigma {sigma:.1f} m, NEES {nees:.2f}")
-        assert set(track) == {"id", "lat", "lon", "alt_m", "enu_m", "vel_enu_mps",
-                              "cov_en_m2", "last_update_unix"}  # fmt: skip
         assert track["last_update_unix"] <= final["time_unix"]
     print("\n".join(report))
     for track in final["tracks"]:
@@ -145,8 +159,7 @@ def test_tracks_match_truth_within_three_sigma(start_sim, tmp_path):
 
     inside = total = 0
     all_nees = []
-    for line in snaps.read_text().splitlines():
-        snap = json.loads(line)
+    for snap in snaps[8:]:  # from 2 s on: every track has had a few reports
         truth_snap = _truth_at(records, times, snap["time_unix"])
         for track in snap["tracks"]:
             assert track["id"] in truth_snap, f"ghost track {track['id']}"
@@ -155,5 +168,33 @@ def test_tracks_match_truth_within_three_sigma(start_sim, tmp_path):
             inside += nees <= CHI2_2DOF_3SIGMA
             total += 1
     print(f"snapshots: {inside}/{total} within 3 sigma, mean NEES {np.mean(all_nees):.2f}")
-    assert total >= 60
-    assert inside >= 0.95 * total
+    assert total >= 400
+    assert inside >= 0.97 * total
+
+
+def test_track_cli_writes_every_track_in_real_time(start_sim, tmp_path):
+    """The real-time smoke test: ``ccrrt track`` as a user runs it, against the sim at 5x."""
+    traffic = tmp_path / "traffic.json"
+    traffic.write_text(json.dumps(TRAFFIC))
+    config = tmp_path / "ccrrt.toml"
+    config.write_text(CONFIG)
+    out_json = tmp_path / "tracks.json"
+    sim = start_sim("--speedup", "5", "--traffic", str(traffic), "--seed", "4")
+    cmd = [
+        sys.executable, "-m", "companion.cli", "track", "--connect",
+        f"udpout:127.0.0.1:{sim.port}", "--duration", "8", "--json", str(out_json),
+        "--config", str(config), "--reference", HOME_ARG, "--quiet",
+    ]  # fmt: skip
+    result = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    sim.stop()
+    assert result.returncode == 0, result.stderr
+    final = json.loads(out_json.read_text())
+    assert set(final) == {"reference", "time_unix", "counters", "tracks"}
+    assert set(final["counters"]) == {"accepted", "dropped"}
+    assert not {"malformed", "internal_error"} & set(final["counters"]["dropped"])
+    assert {t["id"] for t in final["tracks"]} == {
+        "icao:4840D6", "icao:7C6DB2", "icao:A1B2C3", "sysid:7"
+    }  # fmt: skip
+    for track in final["tracks"]:
+        assert set(track) == {"id", "lat", "lon", "alt_m", "enu_m", "vel_enu_mps",
+                              "cov_en_m2", "last_update_unix"}  # fmt: skip

@@ -17,8 +17,9 @@ import pytest
 
 from companion.config import CompanionConfig, LinkConfig
 from companion.geodesy import EnuFrame
-from companion.mission_client import MissionClient, MissionError, ProtocolTimeouts
-from companion.mission_items import build_mission
+from companion.mavlink.mission_client import MissionClient, MissionError, ProtocolTimeouts
+from companion.mavlink.mission_items import build_mission
+from companion.mavlink.verify import mission_differences
 from sitl_tests.conftest import HOME
 
 UPLOADERS = ["pymavlink", "mavsdk"]
@@ -44,7 +45,7 @@ def open_client():
 
     def _open(uploader: str, port: int):
         if uploader == "pymavlink":
-            from companion.link import MavLink
+            from companion.mavlink.link import MavLink
 
             link = MavLink(LinkConfig(connect=f"udpout:127.0.0.1:{port}"))
             closers.append(link.close)
@@ -52,7 +53,7 @@ def open_client():
             link.wait_autopilot(10.0)
             return MissionClient(link, ProtocolTimeouts())
         pytest.importorskip("mavsdk")
-        from companion.mavsdk_uploader import MavsdkMissionClient
+        from companion.mavlink.mavsdk_uploader import MavsdkMissionClient
 
         client = MavsdkMissionClient(f"udpout://127.0.0.1:{port}", target_system=1)
         closers.append(client.close)
@@ -75,7 +76,7 @@ def test_upload_download_set_current_clear(start_sim, open_client, uploader, fla
     assert report.ack_seen and report.requests >= N_ITEMS and report.duration_s < 1.0
     stored = client.download()
     assert len(stored) == N_ITEMS
-    assert all(a.matches(b) for a, b in zip(items, stored, strict=True))
+    assert not mission_differences(items, stored, flavor)
     # Frames as the flavor stores them: ArduPilot answers in non-INT form (6 -> 3).
     assert {b.frame for a, b in zip(items, stored, strict=True) if a.frame == 6} == (
         {3} if flavor == "ardupilot" else {6}
@@ -148,7 +149,7 @@ def test_stalled_upload_ends_at_the_deadline_and_the_next_one_lands(
     assert time.monotonic() - t0 == pytest.approx(1.0, abs=0.3)
     assert client.upload(items, deadline_s=10.0).ack_seen
     stored = client.download()
-    assert len(stored) == N_ITEMS and all(a.matches(b) for a, b in zip(items, stored, strict=True))
+    assert len(stored) == N_ITEMS and not mission_differences(items, stored, flavor)
     sim.stop()
     cancelled = "mission upload: cancelled by the client" in sim.log_text()
     assert cancelled == (flavor == "px4")  # ArduPilot ignores a cancel and times out instead
@@ -163,18 +164,21 @@ def test_mavsdk_timeout_is_retried_whole_within_the_deadline(start_sim, open_cli
     report = client.upload(items, deadline_s=10.0)
     assert report.ack_seen and report.count_resends == 1 and report.duration_s < 10.0
     stored = client.download()
-    assert len(stored) == N_ITEMS and all(a.matches(b) for a, b in zip(items, stored, strict=True))
+    assert len(stored) == N_ITEMS and not mission_differences(items, stored, "ardupilot")
     sim.stop()
     assert "new MISSION_COUNT from the same sender restarts it" in sim.log_text()
 
 
 def test_crossing_flight_with_the_mavsdk_uploader(tmp_path):
     pytest.importorskip("mavsdk")
-    from companion.demo import run_demo
+    from companion.apps.demo import run_demo
 
     cfg = CompanionConfig()
     cfg = replace(cfg, mission=replace(cfg.mission, uploader="mavsdk"))
-    summary, truth, events, _ = run_demo("crossing", 20.0, 1, cfg, tmp_path, max_wall_s=60.0)
+    # MAVSDK runs on its own wall clock: this flight is real time (at 20x).
+    summary, truth, events, _ = run_demo(
+        "crossing", 20.0, 1, cfg, tmp_path, max_s=60.0, lockstep=False
+    )
     assert summary["replans"] >= 1, summary
     assert summary["reached_goal"], summary
     radius = summary["protected_radius_m"]
@@ -202,14 +206,14 @@ def test_crossing_flight_with_the_mavsdk_uploader(tmp_path):
     ],
 )
 def test_mavsdk_url_from_the_companions_connection_string(connect, url):
-    from companion.mavsdk_uploader import mavsdk_url
+    from companion.mavlink.mavsdk_uploader import mavsdk_url
 
     assert mavsdk_url(connect) == url
 
 
 @pytest.mark.parametrize("connect", ["/dev/ttyUSB0,57600", "udpout:127.0.0.1", "udpout:h:99999"])
 def test_mavsdk_url_refuses_what_it_cannot_convert(connect):
-    from companion.mavsdk_uploader import mavsdk_url
+    from companion.mavlink.mavsdk_uploader import mavsdk_url
 
     with pytest.raises(ValueError, match="mission.mavsdk_connect"):
         mavsdk_url(connect)
@@ -219,7 +223,7 @@ def test_mavsdk_uploader_on_a_udpin_port_the_link_holds_says_so():
     pytest.importorskip("mavsdk")
     import socket
 
-    from companion.mavsdk_uploader import MavsdkMissionClient
+    from companion.mavlink.mavsdk_uploader import MavsdkMissionClient
 
     held = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
@@ -234,7 +238,7 @@ def test_mavsdk_uploader_on_a_udpin_port_the_link_holds_says_so():
 def test_mavsdk_uploader_without_mavsdk_names_the_extra(monkeypatch):
     import sys
 
-    from companion.mavsdk_uploader import MavsdkMissionClient
+    from companion.mavlink.mavsdk_uploader import MavsdkMissionClient
 
     monkeypatch.setitem(sys.modules, "mavsdk", None)
     with pytest.raises(ImportError, match=r"ccrrt\[mavsdk\]"):

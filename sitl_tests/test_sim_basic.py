@@ -12,8 +12,8 @@ import sys
 import pytest
 
 from sitl_tests.conftest import HOME, REPO
-from sitl_tests.flavors import px4_custom_mode
 from sitl_tests.mav_client import waypoint_items
+from sitl_tests.sim.flavors import px4_custom_mode
 
 
 @pytest.mark.parametrize("flavor", ["ardupilot", "px4"])

@@ -15,9 +15,9 @@ import pymap3d
 import pytest
 
 from sitl_tests.conftest import HOME
-from sitl_tests.flavors import px4_custom_mode
 from sitl_tests.mav_client import Item
-from sitl_tests.vehicle import CORNER_OVERSHOOT_M
+from sitl_tests.sim.flavors import px4_custom_mode
+from sitl_tests.sim.vehicle import CORNER_OVERSHOOT_M
 
 
 def _wp(seq: int, e_m: float, n_m: float, alt_m: float, command: int = 16, **kw) -> Item:

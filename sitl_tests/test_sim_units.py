@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from sitl_tests.faults import FaultChannel, parse_faults
-from sitl_tests.flavors import ARDUPILOT, PX4, px4_custom_mode
-from sitl_tests.traffic import Intruder, Turn, heading_cdeg
+from sitl_tests.sim.faults import FaultChannel, parse_faults
+from sitl_tests.sim.flavors import ARDUPILOT, PX4, px4_custom_mode
+from sitl_tests.sim.traffic import Intruder, Turn, heading_cdeg
 
 
 def test_parse_faults_keys_and_directions():
@@ -108,7 +108,7 @@ def test_intruder_random_acceleration_variance():
 def _px4_item(seq: int, command: int, e_m: float = 0.0, n_m: float = 0.0, **kw):
     import pymap3d
 
-    from sitl_tests.mission_items import MissionItem
+    from sitl_tests.sim.mission_items import MissionItem
 
     home = (-35.363261, 149.165230, 584.0)
     lat, lon, _ = pymap3d.enu2geodetic(e_m, n_m, 0.0, *home)
@@ -118,7 +118,7 @@ def _px4_item(seq: int, command: int, e_m: float = 0.0, n_m: float = 0.0, **kw):
 
 
 def test_vehicle_do_jump_repeats_then_continues():
-    from sitl_tests.vehicle import Vehicle
+    from sitl_tests.sim.vehicle import Vehicle
 
     items = [
         _px4_item(0, 22),  # takeoff to 10 m here

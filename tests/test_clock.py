@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from companion.clock import VehicleClock
+from companion.mavlink.clock import VehicleClock
 
 
 class FakeTime:

@@ -2,9 +2,9 @@
 
 import pytest
 
+from companion.apps.run import build_parser, configure, main
 from companion.argv import join_negative_values, parse_lat_lon_alt
 from companion.config import ConfigError, load_config
-from companion.run_cli import build_parser, configure, main
 
 
 def test_negative_coordinates_are_taken_as_typed():

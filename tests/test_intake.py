@@ -11,11 +11,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from companion.clock import VehicleClock
 from companion.config import IntakeConfig, TrackingConfig
 from companion.geodesy import EnuFrame
-from companion.intake import TrafficIntake
-from companion.track_manager import TrackManager
+from companion.mavlink.clock import VehicleClock
+from companion.traffic.intake import TrafficIntake
+from companion.traffic.track_manager import TrackManager
 from tests.traffic_messages import HOME, adsb, global_position, heartbeat, utm
 
 OWN = 1

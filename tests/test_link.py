@@ -12,27 +12,27 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from companion.clock import VehicleClock
 from companion.config import LinkConfig
-from companion.link import (
+from companion.mavlink.link import (
     MAV_COMP_ID_ONBOARD_COMPUTER,
     LinkEvent,
     MavLink,
     load_signing_key,
     parse_connection,
 )
+from companion.mavlink.timebase import WallTimebase
 
 mavlink = mavutil.mavlink
 KEY = hashlib.sha256(b"ccrrt test key").digest()
 
 
-class FakeTime:
-    """A monotonic clock the test advances by hand (silence detection without sleeping)."""
+class FakeTime(WallTimebase):
+    """A timebase whose clock the test advances by hand (silence detection without sleeping)."""
 
     def __init__(self) -> None:
         self.t = 1000.0
 
-    def __call__(self) -> float:
+    def monotonic(self) -> float:
         return self.t
 
 
@@ -190,8 +190,7 @@ def test_silence_and_return_are_noticed_and_streams_rerequested(autopilot):
     fake = FakeTime()
     link = MavLink(
         LinkConfig(connect=f"udpout:127.0.0.1:{autopilot.port}", silence_s=3.0),
-        clock=VehicleClock(monotonic=fake),
-        monotonic=fake,
+        fake,
     ).open()
     events = []
     link.subscribe_events(lambda event, ap: events.append(event))
@@ -227,7 +226,7 @@ def test_unseen_stream_is_requested_again_at_most_three_times(autopilot):
             stream_rerequest_s=5.0,
             silence_s=1e9,
         ),
-        monotonic=fake,
+        fake,
     ).open()
     try:
         pump(link, autopilot, lambda: bool(autopilot.received))

@@ -7,7 +7,7 @@ import threading
 
 import pytest
 
-from companion.track_cli import main
+from companion.apps.track import main
 from tests.test_link import Peer
 from tests.traffic_messages import ENCODER, HOME
 

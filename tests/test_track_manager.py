@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from companion.config import TrackingConfig
-from companion.measurement import Measurement
-from companion.track_manager import TrackManager
+from companion.traffic.measurement import Measurement
+from companion.traffic.track_manager import TrackManager
 
 
 def meas(track_id, t_s, e=0.0, n=0.0, u=100.0, vel=(10.0, 0.0, 0.0), sd=5.0, emitter=None):

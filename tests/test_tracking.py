@@ -39,8 +39,8 @@ import pytest
 from filterpy.common import Q_continuous_white_noise
 from scipy.stats import chi2
 
-from companion.measurement import Measurement
-from companion.tracking import (
+from companion.traffic.measurement import Measurement
+from companion.traffic.tracking import (
     HORIZONTAL,
     Track,
     cv_process_noise,

@@ -15,7 +15,7 @@ os.environ["MAVLINK20"] = "1"
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from sitl_tests.vehicle import Vehicle
+from sitl_tests.sim.vehicle import Vehicle
 
 MAV_PARAM_TYPE_REAL32 = 9
 

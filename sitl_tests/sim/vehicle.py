@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 import pymap3d
 
-from sitl_tests import mission_items as mi
-from sitl_tests.flavors import Flavor
+from sitl_tests.sim import mission_items as mi
+from sitl_tests.sim.flavors import Flavor
 
 CORNER_OVERSHOOT_M = 2.0
 ACCEL_Z_MPS2 = 2.5

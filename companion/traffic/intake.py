@@ -33,11 +33,11 @@ from typing import Any
 
 import numpy as np
 
-from companion.clock import VehicleClock
 from companion.config import IntakeConfig
 from companion.geodesy import EnuFrame
-from companion.measurement import Measurement
-from companion.track_manager import TrackManager
+from companion.mavlink.clock import VehicleClock
+from companion.traffic.measurement import Measurement
+from companion.traffic.track_manager import TrackManager
 
 log = logging.getLogger(__name__)
 
@@ -183,8 +183,8 @@ class TrafficIntake:
         self._epoch = clock.epoch
 
     def attach(self, link: Any) -> None:
-        """Subscribe to a ``companion.link.MavLink``; the ownship is its autopilot's sysid."""
-        from companion.link import LinkEvent
+        """Subscribe to a ``MavLink``; the ownship is its autopilot's sysid."""
+        from companion.mavlink.link import LinkEvent
 
         def on_event(event: LinkEvent, autopilot: Any) -> None:
             if event is LinkEvent.AUTOPILOT_FOUND:

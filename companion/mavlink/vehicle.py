@@ -12,14 +12,13 @@ from __future__ import annotations
 
 import logging
 import threading
-import time
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from pymavlink import mavutil
 
-from companion.link import MavLink, mavlink
+from companion.mavlink.link import MavLink, mavlink
 
 log = logging.getLogger(__name__)
 
@@ -136,7 +135,7 @@ class Vehicle:
                     alt_amsl_m=msg.alt * 1e-3,
                     alt_rel_m=msg.relative_alt * 1e-3,
                     vel_ned_mps=(msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01),
-                    position_time_mono=time.monotonic(),
+                    position_time_mono=self.link.timebase.monotonic(),
                 )
             elif kind == "HOME_POSITION":
                 s = replace(
@@ -160,16 +159,24 @@ class Vehicle:
             self._state = s
             self._changed.notify_all()
 
+    def set_home(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> None:
+        """Take home from elsewhere than HOME_POSITION (ArduPilot's mission seq 0)."""
+        with self._lock:
+            if self._state.home is None:
+                self._state = replace(self._state, home=(lat_deg, lon_deg, alt_amsl_m))
+                self._changed.notify_all()
+
     def wait_for(self, predicate, timeout_s: float, what: str) -> VehicleState:
         """Wait until ``predicate(state)`` holds; VehicleCommandError naming ``what`` on timeout."""
-        deadline = time.monotonic() + timeout_s
+        tb = self.link.timebase
+        start = tb.monotonic()
         with self._changed:
             while not predicate(self._state):
-                left = deadline - time.monotonic()
+                left = start + timeout_s - tb.monotonic()
                 if left <= 0:
                     raise VehicleCommandError(f"timed out after {timeout_s:g} s waiting for {what}")
                 if self.link.running:
-                    self._changed.wait(min(left, 0.1))
+                    tb.wait(self._changed, min(left, 0.1), tb.monotonic() - start)
                 else:
                     self._changed.release()
                     try:

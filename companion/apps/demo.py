@@ -9,6 +9,7 @@ come from the sim's truth file, not from the companion's belief.
 from __future__ import annotations
 
 import argparse
+import importlib.resources
 import json
 import logging
 import os
@@ -25,12 +26,16 @@ import numpy as np
 
 from companion.config import CompanionConfig, ConfigError, load_config
 from companion.geodesy import EnuFrame
-from companion.replan_loop import Companion, LoopStats
+from companion.guidance.machine import Stats
+from companion.guidance.runner import Companion
+from companion.mavlink.link import MavLink
+from sitl_tests.sim.lockstep import LockstepTimebase
 
 log = logging.getLogger(__name__)
 
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "sitl_tests" / "scenarios"
+SCENARIO_DIR = Path(str(importlib.resources.files("sitl_tests.sim") / "scenarios"))
 DEFAULT_HOME = (-35.363261, 149.165230, 584.0)  # ArduPilot's default SITL home
+NOMINAL_WORK_RATE_HZ = 50_000.0  # planner iterations per nominal second, in lock-step
 
 
 @dataclass(frozen=True)
@@ -86,7 +91,6 @@ class SimProcess:
             stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL,
             text=True,
-            cwd=Path(__file__).resolve().parent.parent,
         )
         try:
             line = self._ready_line(20.0)
@@ -125,7 +129,7 @@ def read_truth(path: Path) -> list[dict]:
 
 def summarize(
     truth: list[dict],
-    stats: LoopStats,
+    stats: Stats,
     goal_enu: np.ndarray,
     cfg: CompanionConfig,
     events: list[dict],
@@ -246,8 +250,9 @@ def run_demo(
     workdir: Path,
     faults: str | None = None,
     rerequest_s: float | None = None,
-    max_wall_s: float = 240.0,
+    max_s: float = 600.0,
     on_done: Callable[[int], None] | None = None,
+    lockstep: bool = True,
 ) -> tuple[dict, list[dict], list[dict], np.ndarray]:
     """Run one flight: a named scenario, or a DemoScenario whose ``traffic`` is a file name in
     sitl_tests/scenarios or an absolute path. Returns (summary, truth records, events, goal ENU).
@@ -273,7 +278,10 @@ def run_demo(
         args += ["--faults", faults]
     if rerequest_s is not None:
         args += ["--rerequest-s", str(rerequest_s)]
+    if lockstep:
+        args += ["--lockstep"]
     sim = SimProcess(args, workdir)
+    link = None
     try:
         cfg = replace(
             cfg,
@@ -281,19 +289,31 @@ def run_demo(
             loop=replace(
                 cfg.loop,
                 fly=True,
-                max_duration_s=max_wall_s,
+                max_duration_s=max_s,
                 event_log=cfg.loop.event_log or str(workdir / "events.jsonl"),
             ),
         )
+        if lockstep and cfg.planning.work_rate_hz is None:
+            cfg = replace(cfg, planning=replace(cfg.planning, work_rate_hz=NOMINAL_WORK_RATE_HZ))
         frame = EnuFrame(*DEFAULT_HOME)
         lat, lon, _ = frame.to_lla(np.array([*sc.goal_enu_m, 0.0]))
-        companion = Companion(cfg, (float(lat), float(lon), cfg.planning.alt_rel_m))
+        if lockstep:
+            timebase = LockstepTimebase()
+            link = MavLink(cfg.link, timebase)
+            timebase.bind(link)
+        companion = Companion(cfg, (float(lat), float(lon), cfg.planning.alt_rel_m), link)
         stats = companion.run()
         events = companion.events.events
         if on_done is not None:
-            on_done(sim.port)
+            if lockstep:
+                with timebase.free_running():
+                    on_done(sim.port)
+            else:
+                on_done(sim.port)
         time.sleep(0.2)
     finally:
+        if link is not None:
+            link.close()
         sim.stop()
     truth = read_truth(truth_path)
     goal = np.asarray(sc.goal_enu_m)

@@ -16,13 +16,12 @@ success is the MISSION_CURRENT broadcast that follows with the requested seq.
 from __future__ import annotations
 
 import logging
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from companion.link import MavLink, mavlink
-from companion.mission_items import MissionItem
+from companion.mavlink.link import MavLink, mavlink
+from companion.mavlink.mission_items import MissionItem
 
 log = logging.getLogger(__name__)
 
@@ -73,6 +72,9 @@ class MissionClient:
         self.link = link
         self.timeouts = timeouts or ProtocolTimeouts()
 
+    def _now(self) -> float:
+        return self.link.timebase.monotonic()
+
     def _target(self) -> tuple[int, int]:
         ap = self.link.autopilot
         if ap is None:
@@ -109,7 +111,7 @@ class MissionClient:
         sysid, compid = self._target()
         mav = self.link.mav
         to = self.timeouts
-        t0 = time.monotonic()
+        t0 = self._now()
         deadline = t0 + (deadline_s if deadline_s is not None else to.deadline_s)
         count = len(items)
         types = {"MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"}
@@ -122,7 +124,7 @@ class MissionClient:
             silent_tries = 0
             probed_after_all = False
             while True:
-                now = time.monotonic()
+                now = self._now()
                 if now >= deadline:
                     self._cancel(mission_type)
                     raise MissionError(
@@ -138,7 +140,7 @@ class MissionClient:
                             # Every item was requested and no ACK came: the ACK was lost, or
                             # the last item was. The caller verifies by download.
                             return UploadReport(
-                                time.monotonic() - t0, resends, requests, rerequests, False
+                                self._now() - t0, resends, requests, rerequests, False
                             )
                         self._cancel(mission_type)
                         raise MissionError(
@@ -158,17 +160,13 @@ class MissionClient:
                     continue
                 if msg.get_type() == "MISSION_ACK":
                     if msg.type == mavlink.MAV_MISSION_ACCEPTED:
-                        return UploadReport(
-                            time.monotonic() - t0, resends, requests, rerequests, True
-                        )
+                        return UploadReport(self._now() - t0, resends, requests, rerequests, True)
                     if msg.type == mavlink.MAV_MISSION_INVALID_SEQUENCE:
                         continue  # ArduPilot keeps the upload alive and re-requests
                     if probed_after_all and msg.type == mavlink.MAV_MISSION_ERROR:
                         # Our resent last item reached a vehicle that had already finished
                         # (ArduPilot answers an item with no upload running with ERROR).
-                        return UploadReport(
-                            time.monotonic() - t0, resends, requests, rerequests, False
-                        )
+                        return UploadReport(self._now() - t0, resends, requests, rerequests, False)
                     raise MissionError(
                         "upload",
                         f"rejected by the vehicle after {len(sent)}/{count} items",
@@ -202,7 +200,7 @@ class MissionClient:
         sysid, compid = self._target()
         mav = self.link.mav
         to = self.timeouts
-        t0 = time.monotonic()
+        t0 = self._now()
         with self.link.queue({"MISSION_COUNT", "MISSION_ACK"}, self._for_us) as replies:
             count = None
             for _ in range(to.retries + 1):
@@ -224,9 +222,9 @@ class MissionClient:
                 item = None
                 for _ in range(to.retries + 1):
                     self.link.send(mav.mission_request_int_encode(sysid, compid, seq, mission_type))
-                    end = time.monotonic() + to.item_s
-                    while item is None and time.monotonic() < end:
-                        msg = replies.get(end - time.monotonic())
+                    end = self._now() + to.item_s
+                    while item is None and self._now() < end:
+                        msg = replies.get(end - self._now())
                         if msg is None:
                             break
                         if msg.get_type() == "MISSION_ACK":
@@ -244,7 +242,7 @@ class MissionClient:
                         "download", f"item {seq}/{count} did not arrive after {to.retries} retries"
                     )
                 items.append(item)
-                if time.monotonic() - t0 > to.deadline_s:
+                if self._now() - t0 > to.deadline_s:
                     raise MissionError("download", f"deadline passed at item {seq}/{count}")
         self.link.send(
             mav.mission_ack_encode(sysid, compid, mavlink.MAV_MISSION_ACCEPTED, mission_type)
@@ -280,9 +278,9 @@ class MissionClient:
                     self.link.command_long(cmd, float(seq), confirmation=min(attempt, 255))
                 else:
                     self.link.send(self.link.mav.mission_set_current_encode(sysid, compid, seq))
-                end = time.monotonic() + self.timeouts.step_s
-                while time.monotonic() < end:
-                    msg = replies.get(end - time.monotonic())
+                end = self._now() + self.timeouts.step_s
+                while self._now() < end:
+                    msg = replies.get(end - self._now())
                     if msg is None:
                         break
                     if msg.get_type() == "MISSION_CURRENT":

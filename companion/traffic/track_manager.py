@@ -35,8 +35,9 @@ import numpy as np
 from scipy.stats import norm
 
 from companion.config import TrackingConfig
-from companion.measurement import Measurement
-from companion.tracking import HORIZONTAL, Track, predict_horizontal_batch
+from companion.traffic.measurement import Measurement
+from companion.traffic.picture import TrafficPicture
+from companion.traffic.tracking import HORIZONTAL, Track, predict_horizontal_batch
 from planner.obstacles import ConstantVelocityObstacle
 
 _PRUNE_EVERY_S = 0.5
@@ -250,3 +251,16 @@ class TrackManager:
                 else:
                     kept.append(tr.to_obstacle(plan_t0_s, radius_m, alpha))
             return kept, set_aside
+
+    def picture(
+        self,
+        t_s: float,
+        horizon_s: float,
+        band_up_m: tuple[float, float] | None = None,
+        radius_m: float = 0.0,
+    ) -> TrafficPicture:
+        """The traffic picture at vehicle time ``t_s`` (``obstacles`` over ``horizon_s``), taken
+        under the lock: copies, one consistent set."""
+        with self._lock:
+            obstacles, set_aside = self.obstacles(t_s, horizon_s, band_up_m, radius_m)
+            return TrafficPicture(t_s, tuple(obstacles), frozenset(self._tracks), tuple(set_aside))

@@ -18,8 +18,8 @@ os.environ["MAVLINK20"] = "1"
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from sitl_tests.flavors import MAV_TYPE_QUADROTOR, Flavor
-from sitl_tests.vehicle import Vehicle
+from sitl_tests.sim.flavors import MAV_TYPE_QUADROTOR, Flavor
+from sitl_tests.sim.vehicle import Vehicle
 
 SYS_STATUS = 1
 SYSTEM_TIME = 2

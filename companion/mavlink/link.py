@@ -33,7 +33,6 @@ os.environ["MAVLINK20"] = "1"  # before pymavlink.mavutil is imported: speak MAV
 import hashlib
 import logging
 import threading
-import time
 from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
@@ -43,8 +42,9 @@ from typing import Any
 
 from pymavlink import mavutil
 
-from companion.clock import VehicleClock
 from companion.config import LinkConfig
+from companion.mavlink.clock import VehicleClock
+from companion.mavlink.timebase import WALL, Timebase
 
 mavlink = mavutil.mavlink
 log = logging.getLogger(__name__)
@@ -253,17 +253,19 @@ class MessageQueue:
             self._cond.notify_all()
 
     def get(self, timeout_s: float) -> Any | None:
-        """The next matching message, waiting up to ``timeout_s`` (wall seconds); None if none."""
-        deadline = time.monotonic() + timeout_s
+        """The next matching message, waiting up to ``timeout_s`` (timebase seconds); None if
+        none came."""
+        tb = self._link.timebase
+        start = tb.monotonic()
         while True:
             with self._cond:
                 if self._items:
                     return self._items.popleft()
-                remaining = deadline - time.monotonic()
+                remaining = start + timeout_s - tb.monotonic()
                 if remaining <= 0.0:
                     return None
                 if self._link.running:
-                    self._cond.wait(remaining)
+                    tb.wait(self._cond, remaining, tb.monotonic() - start)
                     continue
             self._link.poll(min(remaining, 0.05))
 
@@ -288,15 +290,11 @@ class _StreamRequest:
 class MavLink:
     """The companion's MAVLink connection to its autopilot (see the module docstring)."""
 
-    def __init__(
-        self,
-        config: LinkConfig | None = None,
-        clock: VehicleClock | None = None,
-        monotonic: Callable[[], float] = time.monotonic,
-    ) -> None:
+    def __init__(self, config: LinkConfig | None = None, timebase: Timebase | None = None) -> None:
         self.config = config or LinkConfig()
-        self.clock = clock or VehicleClock()
-        self._mono = monotonic
+        self.timebase = timebase or WALL
+        self.clock = VehicleClock(monotonic=self.timebase.monotonic)
+        self._mono = self.timebase.monotonic
         self._conn: Any = None
         self._connection = parse_connection(self.config.connect, self.config.baud)
         self._streams = {
@@ -312,7 +310,7 @@ class MavLink:
         self._poll_lock = threading.Lock()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
-        self._found = threading.Event()
+        self._found = threading.Condition()
         self._counters = LinkCounters()
         self.sysid = self.config.sysid if self.config.sysid is not None else 1
         self.compid = self.config.compid
@@ -469,18 +467,24 @@ class MavLink:
             self._send_stream_request(msg_id, self._mono())
 
     def wait_autopilot(self, timeout_s: float) -> AutopilotInfo:
-        """Block until the autopilot's heartbeat has been seen; LinkTimeout after ``timeout_s``."""
-        deadline = time.monotonic() + timeout_s
-        while self.autopilot is None:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0.0:
-                raise LinkTimeout(
-                    f"no autopilot heartbeat on {self.config.connect!r} within {timeout_s:g} s"
-                )
-            if self.running:
-                self._found.wait(remaining)
-            else:
-                self.poll(min(remaining, 0.05))
+        """Block until the autopilot's heartbeat has been seen; LinkTimeout after ``timeout_s``
+        (timebase seconds)."""
+        start = self._mono()
+        with self._found:
+            while self.autopilot is None:
+                remaining = start + timeout_s - self._mono()
+                if remaining <= 0.0:
+                    raise LinkTimeout(
+                        f"no autopilot heartbeat on {self.config.connect!r} within {timeout_s:g} s"
+                    )
+                if self.running:
+                    self.timebase.wait(self._found, remaining, self._mono() - start)
+                else:
+                    self._found.release()
+                    try:
+                        self.poll(min(remaining, 0.05))
+                    finally:
+                        self._found.acquire()
         return self.autopilot
 
     # ----------------------------------------------------------------- receiving
@@ -586,7 +590,8 @@ class MavLink:
             log.info("autopilot found: %s", ap)
             self._next_heartbeat_mono = now  # announce ourselves under the adopted id at once
             self._restart_streams(now)
-            self._found.set()
+            with self._found:
+                self._found.notify_all()
             self._emit(LinkEvent.AUTOPILOT_FOUND, ap)
         elif src == (ap.sysid, ap.compid):
             self._last_autopilot_hb_mono = now

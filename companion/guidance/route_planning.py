@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -40,6 +40,8 @@ class RoutePlan:
     wait_s: float = 0.0
     """How much later than the earliest epoch offered the route leaves its first point."""
     first_solution_s: float | None = None
+    clock_s: float = 0.0
+    """Seconds of the planner's budget clock used (wall, or work / planning.work_rate_hz)."""
 
 
 @dataclass(frozen=True)
@@ -96,7 +98,7 @@ def plan_route(
             for _, obstacles in options
         ]
     except ScenarioError as exc:
-        return _replace_reason(empty, f"no route: {exc}", time.perf_counter() - t0)
+        return replace(empty, reason=f"no route: {exc}", plan_time_s=time.perf_counter() - t0)
     diag = float(np.hypot(*(hi - lo)))
     pcfg = PlannerConfig(
         iterations=cfg.max_iterations,
@@ -110,12 +112,19 @@ def plan_route(
         dt_s=cfg.check_dt_s,
         horizon_s=4.0 * diag / cfg.cruise_speed_mps,
         max_nodes=cfg.max_iterations + 1,
+        work_rate_hz=cfg.work_rate_hz,
     )
     waits = [epoch - first_epoch for epoch, _ in options]
     k, result = plan_alternatives(scenarios, pcfg, waits)
     elapsed = time.perf_counter() - t0
     if not result.feasible:
-        return _replace_reason(empty, result.reason or "no route", elapsed, result.iterations)
+        return replace(
+            empty,
+            reason=result.reason or "no route",
+            plan_time_s=elapsed,
+            iterations=result.iterations,
+            clock_s=result.clock_s,
+        )
     return RoutePlan(
         True,
         result.path,
@@ -127,20 +136,7 @@ def plan_route(
         len(options[k][1]),
         wait_s=waits[k],
         first_solution_s=result.first_solution_s,
-    )
-
-
-def _replace_reason(p: RoutePlan, reason: str, elapsed: float, iterations: int = 0) -> RoutePlan:
-    return RoutePlan(
-        p.feasible,
-        p.path_enu_m,
-        p.times_s,
-        p.epoch_s,
-        p.length_m,
-        elapsed,
-        iterations,
-        p.obstacles,
-        reason,
+        clock_s=result.clock_s,
     )
 
 

@@ -20,11 +20,13 @@ import logging
 import selectors
 import socket
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from sitl_tests.faults import FaultChannel
+from sitl_tests.sim.faults import FaultChannel
+from sitl_tests.sim.lockstep import LOCKSTEP_COMMAND
 
 log = logging.getLogger("sitl.link")
 
@@ -74,8 +76,17 @@ class _Client:
 class Link:
     """A listening MAVLink endpoint; see the module docstring."""
 
-    def __init__(self, url: str, sysid: int, inbound: FaultChannel, outbound: FaultChannel) -> None:
+    def __init__(
+        self,
+        url: str,
+        sysid: int,
+        inbound: FaultChannel,
+        outbound: FaultChannel,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.scheme, host, port = parse_listen_url(url)
+        self.clock = clock  # the faults' time: the wall clock, or the sim's in lock-step
+        self.grants: list[tuple[ClientKey, mavlink2.MAVLink_message]] = []
         self.sysid = sysid
         self.inbound = inbound
         self.outbound = outbound
@@ -135,6 +146,9 @@ class Link:
             if msg.get_type() == "BAD_DATA":
                 self.bad_messages += 1
                 continue
+            if msg.get_type() == "COMMAND_LONG" and msg.command == LOCKSTEP_COMMAND:
+                self.grants.append((client.key, msg))  # the bench's clock: no faults
+                continue
             if self.outage:
                 continue
             self.inbound.push((client.key, msg), now_s)
@@ -146,8 +160,8 @@ class Link:
         parser.expected_length = mavlink2.HEADER_LEN_V1 + 2
 
     def wait(self, timeout_s: float) -> None:
-        """Wait up to ``timeout_s`` for input and take in whatever arrived."""
-        now = time.monotonic()
+        """Wait up to ``timeout_s`` (wall seconds) for input and take in whatever arrived."""
+        now = self.clock()
         for key, _ in self._sel.select(max(0.0, timeout_s)):
             sock = key.fileobj
             if sock is self.sock and self.scheme == "udpin":
@@ -215,17 +229,20 @@ class Link:
         """Queue ``data`` to one client (``key``) or all clients (None), through outbound faults."""
         if self.outage:
             return
-        now = time.monotonic()
+        now = self.clock()
         keys = [key] if key is not None else list(self.clients)
         for k in keys:
             self.outbound.push((k, data), now)
 
     def flush(self) -> None:
         """Put every outbound message that is due on the wire."""
-        for key, data in self.outbound.due(time.monotonic()):
-            client = self.clients.get(key)
-            if client is None:
-                continue
+        for key, data in self.outbound.due(self.clock()):
+            self.send_now(data, key)
+
+    def send_now(self, data: bytes, key: ClientKey) -> None:
+        """Put ``data`` on the wire to one client at once, past the faults."""
+        client = self.clients.get(key)
+        if client is not None:
             try:
                 if key[0] == "udp":
                     self.sock.sendto(data, (key[1], key[2]))
@@ -239,6 +256,6 @@ class Link:
                     self._drop_tcp(key)
 
     def next_event_s(self) -> float | None:
-        """Wall time of the next delayed/held message in either direction."""
+        """Time (``clock``) of the next delayed/held message in either direction."""
         times = [t for t in (self.inbound.next_release_s(), self.outbound.next_release_s()) if t]
         return min(times) if times else None

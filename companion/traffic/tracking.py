@@ -35,7 +35,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 from numba import njit
 
-from companion.measurement import Measurement
+from companion.traffic.measurement import Measurement
 from planner.obstacles import ConstantVelocityObstacle
 
 # Index sets into the 6-state [E, N, U, vE, vN, vU].
@@ -306,3 +306,15 @@ def predict_horizontal_batch(
     q = accel_psd_m2ps3[:, None, None, None]
     covs = ppp + d * (ppv + np.swapaxes(ppv, -1, -2)) + d**2 * pvv + (q * d**3 / 3.0) * np.eye(2)
     return means, covs
+
+
+def exercise_kernels() -> None:
+    """Run every compiled kernel of this module once (see ``planner.warmup``): an update with
+    a position-only report and one with velocity, and a prediction."""
+    cov = np.eye(3) * 25.0
+    first = Measurement("warmup", "adsb", 0.0, np.array([0.0, 0.0, 30.0]), cov)
+    track = Track(first, 0.5, 0.1)
+    track.update(Measurement("warmup", "adsb", 1.0, np.array([5.0, 0.0, np.nan]), cov))
+    vel = np.array([5.0, 0.0, 0.0])
+    track.update(Measurement("warmup", "adsb", 2.0, np.array([10.0, 0.0, 30.0]), cov, vel, cov))
+    track.predict(10.0)

@@ -16,7 +16,7 @@ import sys
 
 from companion.argv import join_negative_values, parse_lat_lon_alt
 from companion.config import CompanionConfig, ConfigError, load_config, validate
-from companion.replan_loop import Companion
+from companion.guidance.runner import Companion
 
 # (option, config section, field) for every option that overrides the configuration.
 _OVERRIDES = [

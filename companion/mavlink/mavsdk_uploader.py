@@ -1,6 +1,6 @@
 """Mission transfers through MAVSDK-Python 4.x's ``MissionRaw`` (``--uploader mavsdk``).
 
-``MavsdkMissionClient`` has the interface of ``companion.mission_client.MissionClient`` (upload,
+``MavsdkMissionClient`` has the interface of ``mission_client.MissionClient`` (upload,
 download, clear, set_current; ``UploadReport``; ``MissionItem`` lists; ``MissionError``) for users
 who already build on MAVSDK. It opens a MAVSDK connection of its own, as a companion computer
 (``ComponentType.COMPANION_COMPUTER``: system id 1, component id 195), beside the companion's
@@ -32,13 +32,13 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from companion.mission_client import (
+from companion.mavlink.mission_client import (
     MISSION_TYPE_MISSION,
     MissionError,
     ProtocolTimeouts,
     UploadReport,
 )
-from companion.mission_items import MissionItem
+from companion.mavlink.mission_items import MissionItem
 
 log = logging.getLogger(__name__)
 mavsdk_log = logging.getLogger("companion.mavsdk")

@@ -26,15 +26,16 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from sitl_tests import traffic as tr
-from sitl_tests.commands import Commands
-from sitl_tests.faults import FaultChannel, FaultSpec, parse_faults
-from sitl_tests.flavors import FLAVORS, MAV_TYPE_QUADROTOR, PROTOCOL_ITEM_TIMEOUT_S
-from sitl_tests.link import ClientKey, Encoder, Link
-from sitl_tests.mission_server import MissionServer
-from sitl_tests.params import Params
-from sitl_tests.telemetry import HOME_POSITION, StreamTable, Telemetry
-from sitl_tests.vehicle import Vehicle
+from sitl_tests.sim import lockstep
+from sitl_tests.sim import traffic as tr
+from sitl_tests.sim.commands import Commands
+from sitl_tests.sim.faults import FaultChannel, FaultSpec, parse_faults
+from sitl_tests.sim.flavors import FLAVORS, MAV_TYPE_QUADROTOR, PROTOCOL_ITEM_TIMEOUT_S
+from sitl_tests.sim.link import ClientKey, Encoder, Link
+from sitl_tests.sim.mission_server import MissionServer
+from sitl_tests.sim.params import Params
+from sitl_tests.sim.telemetry import HOME_POSITION, StreamTable, Telemetry
+from sitl_tests.sim.vehicle import Vehicle
 
 log = logging.getLogger("sitl.sim")
 
@@ -92,6 +93,12 @@ def build_parser(prog: str | None) -> argparse.ArgumentParser:
     ap.add_argument("--home", default=DEFAULT_HOME, help="LAT,LON,ALT (deg, deg, m AMSL)")
     ap.add_argument("--traffic", help="traffic JSON file (intruders)")
     ap.add_argument("--speedup", type=float, default=1.0, help="sim time per wall time")
+    ap.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="advance only as far as a client grants (sitl_tests/sim/lockstep.py); "
+        "--speedup is then ignored",
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--faults", default="", help="e.g. loss=0.2,delay_ms=20,outage=30:5")
     ap.add_argument("--truth", help="write ground truth JSONL here (every 0.1 sim s)")
@@ -151,11 +158,15 @@ class Sim:
         self.faults = faults
         rng = np.random.default_rng(args.seed)
         self.rng_traffic = np.random.default_rng(rng.integers(2**63))
+        self.lockstep = args.lockstep
+        self.granted_s = 0.0  # lock-step: how far the clients let the sim run
+        self.pending_grants: list[tuple[ClientKey, int, float]] = []
         self.link = Link(
             args.listen,
             SYSID,
             FaultChannel(faults.inbound, np.random.default_rng(rng.integers(2**63))),
             FaultChannel(faults.outbound, np.random.default_rng(rng.integers(2**63))),
+            clock=(lambda: self.t_s) if args.lockstep else time.monotonic,
         )
         self.encoder = Encoder()
         self.vehicle = Vehicle(self.flavor, self.home, lambda: self.server.items, args.gps_fix_s)
@@ -196,18 +207,26 @@ class Sim:
     def run(self) -> int:
         wall0 = time.monotonic()
         while not self.stop:
-            now = time.monotonic()
-            target_s = (now - wall0) * self.speedup
+            self.link.outage = self.faults.in_outage(self.t_s)
+            for key, msg in self.link.received(self.link.clock()):
+                self._dispatch(key, msg)
+            self._take_grants()
+            if self.lockstep:
+                target_s = self.granted_s
+            else:
+                target_s = (time.monotonic() - wall0) * self.speedup
             steps = 0
-            while self.t_s + PHYSICS_DT_S <= target_s and steps < MAX_STEPS_PER_TURN:
+            while self.t_s + PHYSICS_DT_S <= target_s + 1e-9 and steps < MAX_STEPS_PER_TURN:
                 self._step()
                 steps += 1
-            self.link.outage = self.faults.in_outage(self.t_s)
-            for key, msg in self.link.received(time.monotonic()):
-                self._dispatch(key, msg)
             self.server.tick(self.t_s)
             self._drain_events()
             self.link.flush()
+            self._answer_grants()
+            if self.lockstep:
+                busy = self.t_s + PHYSICS_DT_S <= self.granted_s + 1e-9
+                self.link.wait(0.0 if busy else 0.05)
+                continue
             next_step_wall = wall0 + (self.t_s + PHYSICS_DT_S) / self.speedup
             wake = next_step_wall
             pending = self.link.next_event_s()
@@ -216,6 +235,26 @@ class Sim:
             self.link.wait(min(max(wake - time.monotonic(), 0.0), 0.05))
         self.close()
         return 0
+
+    def _take_grants(self) -> None:
+        """Lock-step grants received (sitl_tests/sim/lockstep.py): run up to the latest."""
+        grants, self.link.grants = self.link.grants, []
+        for key, msg in grants:
+            target = lockstep.grant_time_s(msg)
+            self.granted_s = max(self.granted_s, target)
+            self.pending_grants.append((key, int(msg.param1), target))
+
+    def _answer_grants(self) -> None:
+        """ACK each grant once the physics cannot step further within it, after everything
+        those steps sent (the ACK is the client's proof that it has seen all of it)."""
+        waiting = []
+        for key, seq, target in self.pending_grants:
+            if self.t_s + PHYSICS_DT_S <= target + 1e-9:
+                waiting.append((key, seq, target))
+                continue
+            ack = mavlink2.MAVLink_command_ack_message(lockstep.LOCKSTEP_COMMAND, 0, 0, seq, 0, 0)
+            self.link.send_now(self.encoder.encode(ack, SYSID, COMPID), key)
+        self.pending_grants = waiting
 
     def close(self) -> None:
         self.link.close()

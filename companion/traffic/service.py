@@ -22,9 +22,9 @@ from typing import Any
 import numpy as np
 
 from companion.config import CompanionConfig
-from companion.intake import TrafficIntake
-from companion.link import MavLink
-from companion.track_manager import TrackManager
+from companion.mavlink.link import MavLink
+from companion.traffic.intake import TrafficIntake
+from companion.traffic.track_manager import TrackManager
 
 
 class TrafficService:

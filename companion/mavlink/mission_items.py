@@ -33,16 +33,13 @@ NAV_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
 NAV_LAND = mavlink.MAV_CMD_NAV_LAND
 NAV_LOITER_UNLIM = mavlink.MAV_CMD_NAV_LOITER_UNLIM
 NAV_RTL = mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
+NAV_LOITER_TIME = mavlink.MAV_CMD_NAV_LOITER_TIME
+NAV_DELAY = mavlink.MAV_CMD_NAV_DELAY
 DO_CHANGE_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED
-NAV_COMMANDS = frozenset({NAV_WAYPOINT, NAV_TAKEOFF, NAV_LAND, NAV_LOITER_UNLIM, NAV_RTL})
+NAV_COMMANDS = frozenset(
+    {NAV_WAYPOINT, NAV_TAKEOFF, NAV_LAND, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RTL}
+)
 FINAL_ACTIONS = {"land": NAV_LAND, "loiter": NAV_LOITER_UNLIM, "rtl": NAV_RTL}
-
-# Frames an autopilot may report back for the frame we sent (ArduPilot answers in non-INT form).
-_SAME_FRAME = {
-    FRAME_REL_ALT_INT: FRAME_REL_ALT,
-    FRAME_GLOBAL_INT: FRAME_GLOBAL,
-    FRAME_MISSION: FRAME_GLOBAL,
-}
 
 
 @dataclass(frozen=True)
@@ -109,22 +106,6 @@ class MissionItem:
     def is_nav(self) -> bool:
         return self.command in NAV_COMMANDS
 
-    def matches(self, other: MissionItem) -> bool:
-        """Same item as stored by an autopilot: frames equal up to the INT / non-INT form,
-        numbers equal to float32 precision (the wire format). ``current`` is not compared."""
-        frames = {self.frame, _SAME_FRAME.get(self.frame, self.frame)}
-        if other.frame not in frames:
-            return False
-        a = np.array([self.param1, self.param2, self.param3, self.param4, self.z], dtype=np.float32)
-        b = np.array([other.param1, other.param2, other.param3, other.param4, other.z], np.float32)
-        return (
-            self.seq == other.seq
-            and self.command == other.command
-            and self.x == other.x
-            and self.y == other.y
-            and bool(np.allclose(a, b, rtol=1e-6, atol=1e-4, equal_nan=True))
-        )
-
 
 @dataclass(frozen=True)
 class Mission:
@@ -145,6 +126,15 @@ class Mission:
     @property
     def first_waypoint_seq(self) -> int:
         return self.waypoint_seq[0]
+
+    @property
+    def resume_seq(self) -> int:
+        """Where to resume the mission at its first waypoint: the speed item just before it, so
+        that resuming sets the mission's speed again (a GUIDED hold flies at the autopilot's own
+        speed, and ArduCopter keeps that speed when AUTO resumes at a waypoint)."""
+        first = self.waypoint_seq[0]
+        before = self.items[first - 1] if first > 0 else None
+        return first - 1 if before is not None and before.command == DO_CHANGE_SPEED else first
 
     def target_vertex(self, seq: int) -> int:
         """Index of the path vertex the vehicle is flying to while item ``seq`` is current."""

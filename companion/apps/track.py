@@ -24,8 +24,8 @@ import numpy as np
 
 from companion.argv import join_negative_values, parse_lat_lon_alt
 from companion.config import ConfigError, load_config
-from companion.link import LinkError, MavLink
-from companion.traffic_service import TrafficService
+from companion.mavlink.link import LinkError, MavLink
+from companion.traffic.service import TrafficService
 
 
 def build_parser(prog: str | None) -> argparse.ArgumentParser:

@@ -16,12 +16,12 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from sitl_tests import mission_items as mi
-from sitl_tests.flavors import Flavor, px4_custom_mode
-from sitl_tests.link import ClientKey
-from sitl_tests.mission_server import MissionServer
-from sitl_tests.telemetry import DATA_STREAM_GROUPS, REQUESTABLE, StreamTable, Telemetry
-from sitl_tests.vehicle import ACCEPTED, DENIED, FAILED, UNSUPPORTED, Vehicle
+from sitl_tests.sim import mission_items as mi
+from sitl_tests.sim.flavors import Flavor, px4_custom_mode
+from sitl_tests.sim.link import ClientKey
+from sitl_tests.sim.mission_server import MissionServer
+from sitl_tests.sim.telemetry import DATA_STREAM_GROUPS, REQUESTABLE, StreamTable, Telemetry
+from sitl_tests.sim.vehicle import ACCEPTED, DENIED, FAILED, UNSUPPORTED, Vehicle
 
 log = logging.getLogger("sitl.commands")
 

@@ -39,11 +39,11 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from sitl_tests import mission_items as mi
-from sitl_tests.faults import FaultSpec
-from sitl_tests.flavors import Flavor
-from sitl_tests.link import ClientKey
-from sitl_tests.vehicle import Vehicle
+from sitl_tests.sim import mission_items as mi
+from sitl_tests.sim.faults import FaultSpec
+from sitl_tests.sim.flavors import Flavor
+from sitl_tests.sim.link import ClientKey
+from sitl_tests.sim.vehicle import Vehicle
 
 log = logging.getLogger("sitl.mission")
 

@@ -1,0 +1,1 @@
+"""The command-line programs: `ccrrt companion`, `ccrrt track`, `ccrrt demo`."""

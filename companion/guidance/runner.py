@@ -1,0 +1,457 @@
+"""The companion's main job, end to end: the runner around the decisions of ``machine``.
+
+``Companion.run()``:
+
+1. Makes the planner's and the tracker's compiled kernels ready before the link starts (so
+   compiling never starves the receive thread, nor eats a planning budget), and starts the plan
+   executor (``planning.executor``).
+2. Connects: finds the autopilot, waits for a position fix and the vehicle's home. HOME_POSITION
+   is asked for again and again with growing pauses (MAV_CMD_REQUEST_MESSAGE, then
+   MAV_CMD_GET_HOME_POSITION, and on ArduPilot the home at mission seq 0), until
+   ``loop.connect_timeout_s``.
+3. Loops: observe (telemetry, a traffic picture taken under the track manager's lock, the
+   results of the last actions), ``machine.decide``, execute the actions (plans through the
+   executor; uploads verified by download against the flavor's table in ``mavlink.verify``;
+   holds, modes, arming; STATUSTEXT and the event log). After actions it decides again at once;
+   otherwise it waits for the monitor period (``loop.monitor_hz`` per vehicle second), a traffic
+   report (a new track at once, updates at most every ``loop.report_check_interval_s``) or the
+   next time-due decision (a departure, a retry), whichever is first.
+
+Every wait is on the link's timebase (``mavlink.timebase``): the wall clock against a real
+autopilot, sim time against the simulated one in lock-step.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from companion.config import CompanionConfig
+from companion.geodesy import EnuFrame
+from companion.guidance.events import EventLog, obstacle_records
+from companion.guidance.executor import PlanExecutor, make_executor
+from companion.guidance.machine import (
+    AUTOPILOTS,
+    Arm,
+    Context,
+    Disarm,
+    Hold,
+    LoopState,
+    Notify,
+    Observation,
+    Phase,
+    Plan,
+    Record,
+    Result,
+    SetCurrent,
+    SetMode,
+    Stats,
+    Takeoff,
+    Upload,
+    VehicleView,
+    decide,
+    initial_state,
+    wake_at_s,
+)
+from companion.mavlink.link import MavLink, mavlink
+from companion.mavlink.mission_client import MissionClient, MissionError, ProtocolTimeouts
+from companion.mavlink.vehicle import Vehicle, VehicleCommandError, ned_to_enu
+from companion.mavlink.verify import mission_differences
+from companion.traffic.intake import TrafficIntake
+from companion.traffic.track_manager import TrackManager
+from companion.traffic.tracking import exercise_kernels
+
+log = logging.getLogger(__name__)
+
+
+class ConnectError(RuntimeError):
+    """The autopilot, its position or its home could not be had in time."""
+
+
+class Companion:
+    """One companion run against one autopilot (see the module docstring)."""
+
+    def __init__(
+        self,
+        cfg: CompanionConfig,
+        goal_lla: tuple[float, float, float] | None,
+        link: MavLink | None = None,
+        executor: PlanExecutor | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.goal_lla = goal_lla  # lat, lon (deg), alt relative to home (m)
+        self._own_link = link is None  # a link handed in is closed by whoever opened it
+        self.link = link or MavLink(cfg.link)
+        self._own_executor = executor is None
+        self.executor = executor
+        self.tb = self.link.timebase
+        self.clock = self.link.clock
+        self.events = EventLog(cfg.loop.event_log, self.clock)
+        self.manager = TrackManager(cfg.tracking)
+        self.vehicle: Vehicle | None = None
+        self.missions: Any = None
+        self.intake: TrafficIntake | None = None
+        self.frame: EnuFrame | None = None
+        self.ctx: Context | None = None
+        self.state: LoopState = initial_state()
+        self.unchecked_uploads = 0
+        self._stop = False
+        self._wake = threading.Condition()
+        self._woken = False
+        self._n_tracks = 0
+        self._n_accepted = 0
+        self._last_wake = -math.inf
+        self._report_mono: float | None = None
+        self._report_lock = threading.Lock()
+        self._last_status = -math.inf
+
+    @property
+    def stats(self) -> Stats:
+        return replace(self.state.stats, unchecked_uploads=self.unchecked_uploads)
+
+    # ------------------------------------------------------------------------- connecting
+
+    def connect(self) -> None:
+        """Kernels, executor, link; then the autopilot, a position fix and home."""
+        from planner.warmup import warm_up
+
+        warm_up(extra=exercise_kernels)
+        if self.executor is None:
+            self.executor = make_executor(self.cfg.planning.executor)
+        self.link.open().start()
+        timeout = self.cfg.loop.connect_timeout_s
+        start = self.tb.monotonic()
+        ap = self.link.wait_autopilot(timeout)
+        self.vehicle = Vehicle(self.link)
+        mc = self.cfg.mission
+        timeouts = ProtocolTimeouts(
+            mc.step_timeout_s, mc.item_timeout_s, mc.retries, mc.upload_deadline_s
+        )
+        if mc.uploader == "mavsdk":
+            from companion.mavlink.mavsdk_uploader import MavsdkMissionClient, mavsdk_url
+
+            url = mc.mavsdk_connect or mavsdk_url(self.cfg.link.connect)
+            self.missions = MavsdkMissionClient(url, timeouts, target_system=ap.sysid)
+        else:
+            self.missions = MissionClient(self.link, timeouts)
+        log.info("autopilot sysid %d compid %d (%s)", ap.sysid, ap.compid, ap.flavor)
+        streams_requested_s = self.clock.now_s()
+        home = self._wait_home(start + timeout)
+        lat, lon, alt = home
+        self.frame = EnuFrame(lat, lon, alt)
+        intake_cfg = replace(self.cfg.intake, reference=f"{lat},{lon},{alt}")
+        self.intake = TrafficIntake(intake_cfg, self.manager, self.clock, ap.sysid)
+        self.intake.attach(self.link)
+        self.link.subscribe(
+            ["ADSB_VEHICLE", "UTM_GLOBAL_POSITION", "GLOBAL_POSITION_INT"], self._on_traffic
+        )
+        if self.goal_lla is None:
+            self.goal_lla = self._goal_from_vehicle_mission()
+        glat, glon, _ = self.goal_lla
+        goal_enu = self.frame.to_enu(glat, glon, alt)[:2]
+        autopilot = AUTOPILOTS.get(ap.flavor, AUTOPILOTS["ardupilot"])
+        self.ctx = Context(
+            self.cfg, autopilot, self.frame, home, goal_enu, self.cfg.loop.fly, streams_requested_s
+        )
+        self.events.record(
+            "connected", flavor=ap.flavor, home=list(home), goal=list(self.goal_lla),
+            goal_enu_m=goal_enu,
+        )  # fmt: skip
+
+    def _wait_home(self, deadline: float) -> tuple[float, float, float]:
+        """Position fix and HOME_POSITION, asked for with growing pauses (module docstring)."""
+        v = self.vehicle
+        pause, attempt = 1.0, 0
+        while True:
+            s = v.state
+            if s.has_position and s.home is not None:
+                return s.home
+            left = deadline - self.tb.monotonic()
+            if left <= 0:
+                missing = [] if s.has_position else ["a position fix (GLOBAL_POSITION_INT)"]
+                if s.home is None:
+                    missing.append("HOME_POSITION")
+                raise ConnectError(f"no {' and '.join(missing)} from the autopilot in time")
+            if s.home is None:
+                self._ask_home(attempt)
+            attempt += 1
+            try:
+                v.wait_for(lambda st: st.has_position and st.home is not None, min(pause, left),
+                           "a position fix and HOME_POSITION")  # fmt: skip
+            except VehicleCommandError:
+                pause = min(pause * 2.0, 8.0)
+
+    def _ask_home(self, attempt: int) -> None:
+        if attempt % 2 == 0:
+            self.link.command_long(
+                mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION
+            )
+        else:
+            self.link.command_long(mavlink.MAV_CMD_GET_HOME_POSITION)
+        if attempt >= 3 and attempt % 2 == 1 and self.vehicle.flavor == "ardupilot":
+            try:  # ArduPilot keeps its home at mission seq 0
+                items = self.missions.download()
+            except MissionError:
+                return
+            if items and (items[0].x or items[0].y):
+                self.vehicle.set_home(items[0].x * 1e-7, items[0].y * 1e-7, items[0].z)
+
+    def _goal_from_vehicle_mission(self) -> tuple[float, float, float]:
+        items = [i for i in self.missions.download() if i.is_nav and (i.x or i.y)]
+        if self.vehicle.flavor == "ardupilot":
+            items = [i for i in items if i.seq > 0]
+        if not items:
+            raise MissionError("goal", "no --goal given and the vehicle's mission has no position")
+        last = items[-1]
+        return last.x * 1e-7, last.y * 1e-7, self.cfg.planning.alt_rel_m
+
+    # ---------------------------------------------------------------------------- observing
+
+    def _position_enu(self) -> np.ndarray:
+        s = self.vehicle.state
+        return self.frame.to_enu(s.lat_deg, s.lon_deg, s.alt_amsl_m)
+
+    def observe(self, results: tuple[Result, ...] = ()) -> Observation:
+        s = self.vehicle.state
+        pos = self._position_enu()
+        pos[2] = s.alt_rel_m if s.alt_rel_m is not None else pos[2]
+        now = self.clock.now_s()
+        self.manager.set_ownship(pos)
+        self.manager.prune(now)
+        p = self.cfg.planning
+        dist = float(np.hypot(*(self.ctx.goal_enu_m - pos[:2])))
+        horizon = 3.0 * dist / p.cruise_speed_mps + 60.0
+        picture = self.manager.picture(now, horizon, (0.0, p.alt_rel_m), p.protected_radius_m)
+        with self._report_lock:
+            report, self._report_mono = self._report_mono, None
+        view = VehicleView(
+            mode=s.mode,
+            armed=s.armed,
+            on_ground=s.on_ground,
+            pos_enu_m=pos,
+            speed_mps=float(np.hypot(*ned_to_enu(s.vel_ned_mps)[:2])),
+            mission_seq=s.mission_seq,
+            alive=self.link.autopilot_alive,
+        )
+        rate = max(self.clock.rate, 1e-3)
+        return Observation(now, self.tb.monotonic(), rate, view, picture, results, report)
+
+    # ---------------------------------------------------------------------------- executing
+
+    def execute(self, actions: list[Any], obs: Observation) -> tuple[Result, ...]:
+        results = []
+        for a in actions:
+            if isinstance(a, Record):
+                fields = dict(a.fields)
+                if a.event == "trigger":
+                    fields["obstacles"] = obstacle_records(obs.picture.at(obs.t_s))
+                self.events.record(a.event, **fields)
+            elif isinstance(a, Notify):
+                log.warning("%s", a.text)
+                self.vehicle.statustext(a.text)
+            else:
+                results.append(self._io(a))
+        return tuple(results)
+
+    def _io(self, a: Any) -> Result:
+        try:
+            if isinstance(a, Plan):
+                return self._plan(a)
+            if isinstance(a, Upload):
+                return self._upload(a)
+            if isinstance(a, Hold):
+                lat, lon, _ = self.frame.to_lla(np.array([*a.point_enu_m[:2], 0.0]))
+                self.vehicle.reposition(lat, lon, self.cfg.planning.alt_rel_m)
+            elif isinstance(a, SetMode):
+                self.vehicle.set_mode(a.mode, wait=False)
+            elif isinstance(a, SetCurrent):
+                self.missions.set_current(a.seq)
+            elif isinstance(a, Arm):
+                self.vehicle.arm()  # the COMMAND_ACK, then a HEARTBEAT that shows it armed
+            elif isinstance(a, Disarm):
+                self.vehicle.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, name="disarm")
+            elif isinstance(a, Takeoff):
+                self.vehicle.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, a.alt_rel_m,
+                                     name="takeoff")  # fmt: skip
+            else:
+                raise TypeError(f"unknown action {a!r}")
+        except (VehicleCommandError, MissionError) as exc:
+            log.warning("%s failed: %s", type(a).__name__, exc)
+            return Result(a, False, str(exc), mono_s=self.tb.monotonic())
+        return Result(a, True, mono_s=self.tb.monotonic())
+
+    def _plan(self, a: Plan) -> Result:
+        options = [(epoch, list(obstacles)) for epoch, obstacles in a.options]
+        route = self.executor.plan(
+            a.start_enu_m, self.ctx.goal_enu_m, options, self.cfg.planning, a.seed
+        )
+        self.tb.spent(route.clock_s)  # lock-step: the vehicle flew on while this was planned
+        self.events.record(
+            "plan",
+            kind=a.kind,
+            feasible=route.feasible,
+            reason=route.reason,
+            obstacles_used=obstacle_records(options[0][1]),
+            start_enu_m=a.start_enu_m,
+            path_enu_m=route.path_enu_m,
+            length_m=route.length_m,
+            plan_ms=1e3 * route.plan_time_s,
+            first_solution_ms=None
+            if route.first_solution_s is None
+            else 1e3 * route.first_solution_s,
+            iterations=route.iterations,
+            obstacles=route.obstacles,
+            epoch_s=route.epoch_s,
+            epochs_tried_s=[e for e, _ in options],
+            wait_s=route.wait_s,
+            tracks=sorted(self.manager.picture(self.clock.now_s(), 0.0).track_ids),
+        )
+        return Result(a, route.feasible, route.reason, route, self.tb.monotonic())
+
+    def _upload(self, a: Upload) -> Result:
+        """One upload attempt and its verification by download."""
+        if not a.check.free:
+            self.unchecked_uploads += 1  # never reached: decide uploads only checked missions
+            raise RuntimeError("refusing to upload a mission that failed its risk check")
+        mission = a.mission
+        t0 = self.tb.monotonic()
+        try:
+            report = self.missions.upload(
+                mission.items, deadline_s=self.cfg.mission.upload_deadline_s
+            )
+            stored = self.missions.download()
+            diffs = mission_differences(mission.items, stored, self.vehicle.flavor)
+            if diffs:
+                raise MissionError(
+                    "verify", "the vehicle holds a different mission: " + "; ".join(diffs[:6])
+                )
+        except MissionError as exc:
+            self.events.record("upload_failed", mission_id=mission.mission_id, error=str(exc))
+            log.warning("upload of mission %d failed: %s", mission.mission_id, exc)
+            return Result(a, False, str(exc), mono_s=self.tb.monotonic())
+        self.events.record(
+            "upload",
+            kind=a.kind,
+            mission_id=mission.mission_id,
+            items=len(mission.items),
+            checked=a.check.free,
+            risk=a.check.risk,
+            upload_ms=1e3 * report.duration_s,
+            ack_seen=report.ack_seen,
+            resends=report.count_resends,
+            rerequests=report.rerequests,
+            verified=True,
+            path_enu_m=mission.path_enu_m,
+        )
+        log.info(
+            "vehicle holds mission %d (%d items, verified by download, %.0f ms)",
+            mission.mission_id,
+            len(mission.items),
+            1e3 * (self.tb.monotonic() - t0),
+        )
+        return Result(a, True, mono_s=self.tb.monotonic())
+
+    # ------------------------------------------------------------------------------ looping
+
+    def run(self) -> Stats:
+        """Connect, then decide and act until done, stopped, or ``loop.max_duration_s``."""
+        try:
+            self.connect()
+            start = self.tb.monotonic()
+            results: tuple[Result, ...] = ()
+            while not self._stop:
+                obs = self.observe(results)
+                self.state, actions = decide(self.state, obs, self.ctx)
+                results = self.execute(actions, obs)
+                self._status(obs)
+                if self.state.phase is Phase.DONE:
+                    break
+                limit = self.cfg.loop.max_duration_s
+                if limit is not None and self.tb.monotonic() - start > limit:
+                    log.warning("stopping after %.0f s (%s)", limit, self.state.phase.value)
+                    break
+                if not results:
+                    self._idle(obs)
+        finally:
+            self.events.record("stop", phase=self.state.phase.value, **vars(self.stats))
+            self.events.close()
+            if self.missions is not None and self.cfg.mission.uploader == "mavsdk":
+                self.missions.close()
+            if self.executor is not None and self._own_executor:
+                self.executor.close()
+            if self._own_link:
+                self.link.close()
+        return self.stats
+
+    def _idle(self, obs: Observation) -> None:
+        """Wait for the monitor period, a traffic wake-up or the next time-due decision
+        (timebase seconds; in lock-step no more than report_check_interval_s at a time)."""
+        rate = obs.rate
+        timeout = 1.0 / (self.cfg.loop.monitor_hz * rate)
+        due = wake_at_s(self.state, obs, self.ctx)
+        if due is not None:
+            timeout = min(timeout, max(due - obs.t_s, 0.0) / rate)
+        start = self.tb.monotonic()
+        step = self.cfg.loop.report_check_interval_s
+        with self._wake:
+            while not self._woken and not self._stop:
+                waited = self.tb.monotonic() - start
+                if waited >= timeout:
+                    break
+                self.tb.wait(self._wake, min(timeout - waited, step), waited)
+            self._woken = False
+
+    def _status(self, obs: Observation) -> None:
+        """The one-line status, once a wall second (it is for people watching)."""
+        now = time.monotonic()
+        if now - self._last_status < 1.0:
+            return
+        self._last_status = now
+        st, v = self.stats, obs.vehicle
+        last = f"{st.replan_latency_ms[-1]:.0f} ms" if st.replan_latency_ms else "-"
+        log.info(
+            "%-7s %-8s E%7.1f N%7.1f alt %5.1f m %4.1f m/s | tracks %d | risk %.2g | "
+            "mission %d seq %d | replans %d, last %s",
+            v.mode,
+            self.state.phase.value,
+            v.pos_enu_m[0],
+            v.pos_enu_m[1],
+            v.pos_enu_m[2],
+            v.speed_mps,
+            len(obs.picture.track_ids),
+            self.state.last_risk,
+            st.mission_id,
+            v.mission_seq,
+            st.replans,
+            last,
+        )
+
+    def _on_traffic(self, msg: Any) -> None:
+        """Receive thread, after intake: an accepted report wakes the loop for a check at once
+        (a new track always; updates at most every ``loop.report_check_interval_s``)."""
+        accepted = self.intake.counters.accepted
+        if accepted == self._n_accepted:
+            return  # dropped, or not traffic
+        self._n_accepted = accepted
+        now = self.tb.monotonic()
+        with self._report_lock:
+            if self._report_mono is None:
+                self._report_mono = now
+        n = len(self.manager)
+        if n > self._n_tracks or now - self._last_wake >= self.cfg.loop.report_check_interval_s:
+            self._last_wake = now
+            with self._wake:
+                self._woken = True
+                self._wake.notify_all()
+        self._n_tracks = n
+
+    def stop(self) -> None:
+        self._stop = True
+        with self._wake:
+            self._wake.notify_all()

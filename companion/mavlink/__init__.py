@@ -1,0 +1,1 @@
+"""MAVLink: the link, the vehicle clock, the ownship, and the mission protocol client."""

@@ -1,0 +1,1 @@
+"""Traffic: intake of reports, Kalman tracks, and the traffic picture handed to planning."""

@@ -1,0 +1,339 @@
+"""The replanning loop's decisions (companion/guidance/machine.py), one transition at a time.
+
+Pure: no socket, no clock, no planner run. A "blocked" picture is an intruder parked on the
+route; a clear one has no traffic. Plans are answered with hand-made ``RoutePlan`` values.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from companion.config import CompanionConfig
+from companion.geodesy import EnuFrame
+from companion.guidance.machine import (
+    AUTOPILOTS,
+    Arm,
+    Context,
+    Disarm,
+    Hold,
+    LoopState,
+    Notify,
+    Observation,
+    Phase,
+    Plan,
+    Record,
+    Result,
+    SetCurrent,
+    SetMode,
+    Takeoff,
+    Upload,
+    VehicleView,
+    decide,
+    initial_state,
+)
+from companion.guidance.route_planning import RoutePlan
+from companion.traffic.picture import TrafficPicture
+from planner.obstacles import ConstantVelocityObstacle
+
+HOME = (-35.363261, 149.165230, 584.0)
+GOAL = np.array([0.0, 800.0])
+CLEAR = TrafficPicture(0.0)
+
+
+def blocked(t_s: float, at=(0.0, 400.0)) -> TrafficPicture:
+    """An intruder hovering on the route (vehicle time ``t_s``)."""
+    parked = ConstantVelocityObstacle(
+        np.array([*at, 0.0, 0.0]),
+        np.diag([4.0, 4.0, 1e-4, 1e-4]),
+        0.0,
+        1e-4,
+        radius=50.0,
+        name="icao:ABCDEF",
+    )
+    return TrafficPicture(t_s, (parked,), frozenset({"icao:ABCDEF"}))
+
+
+def context(flavor: str = "ardupilot", fly: bool = True, **loop) -> Context:
+    cfg = CompanionConfig()
+    cfg = replace(cfg, loop=replace(cfg.loop, **loop))
+    return Context(cfg, AUTOPILOTS[flavor], EnuFrame(*HOME), HOME, GOAL, fly, 1.0)
+
+
+def vehicle(pos=(0.0, 0.0, 0.0), mode="GUIDED", armed=False, on_ground=True, seq=0, speed=0.0):
+    return VehicleView(mode, armed, on_ground, np.array(pos, float), speed, seq)
+
+
+def observe(t, v, picture=CLEAR, results=()) -> Observation:
+    return Observation(t, t, 1.0, v, replace(picture, t_s=t), tuple(results))
+
+
+def io(actions):
+    return [a for a in actions if not isinstance(a, Record | Notify)]
+
+
+def route(path, epoch, feasible=True) -> RoutePlan:
+    path = np.asarray(path, float)
+    times = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]) / 10
+    return RoutePlan(feasible, path, times, epoch, float(times[-1] * 10), 0.01, 100, 1,
+                     None if feasible else "no path")  # fmt: skip
+
+
+def answer(state, ctx, t, v, ok=True, value=None, picture=CLEAR, error=None):
+    """Feed back the result of the action awaited."""
+    r = Result(state.pending, ok, error, value, t)
+    return decide(state, observe(t, v, picture, [r]), ctx)
+
+
+def on_ground_with_mission(ctx, t=10.0):
+    """Settled, planned and uploaded: a verified mission straight to the goal, on the ground."""
+    s = initial_state()
+    v = vehicle()
+    s, acts = decide(s, observe(t, v), ctx)
+    (plan,) = io(acts)
+    assert isinstance(plan, Plan) and plan.kind == "initial"
+    s, acts = answer(s, ctx, t, v, value=route([[0.0, 0.0], [0.0, 795.0]], t + 13))
+    (up,) = io(acts)
+    assert isinstance(up, Upload) and up.check.free
+    s, acts = answer(s, ctx, t, v)
+    assert s.phase is Phase.GROUND and s.mission is not None
+    return s
+
+
+def cruising(ctx, t=30.0, pos=(0.0, 100.0, 30.0), mode="AUTO"):
+    s = on_ground_with_mission(ctx)
+    return replace(s, phase=Phase.CRUISE, mission_started=True), vehicle(
+        pos, mode, armed=True, on_ground=False, seq=2, speed=10.0
+    )
+
+
+def test_settling_waits_for_the_traffic_picture_before_the_first_plan():
+    ctx = context(settle_s=5.0)
+    s, acts = decide(initial_state(), observe(3.0, vehicle()), ctx)
+    assert s.phase is Phase.SETTLING and not io(acts)
+    s, acts = decide(s, observe(6.5, vehicle()), ctx)
+    assert [type(a) for a in io(acts)] == [Plan]
+
+
+def test_on_the_ground_a_new_route_is_uploaded_directly_without_holding():
+    """Disarmed on the ground nothing flies the mission: upload at once (no Hold, no mode)."""
+    ctx = context(fly=False)
+    s = on_ground_with_mission(ctx)
+    s, acts = decide(s, observe(12.0, vehicle(), blocked(12.0)), ctx)
+    (plan,) = io(acts)
+    assert isinstance(plan, Plan)
+    detour = [[0.0, 0.0], [400.0, 400.0], [0.0, 795.0]]
+    s, acts = answer(s, ctx, 12.0, vehicle(), value=route(detour, 25.0), picture=blocked(12.0))
+    assert [type(a) for a in io(acts)] == [Upload]
+
+
+def test_no_route_on_the_ground_does_not_arm_and_tries_again_later():
+    ctx = context(fly=True)
+    s = on_ground_with_mission(ctx)
+    s, acts = decide(s, observe(12.0, vehicle(), blocked(12.0, at=(0.0, 30.0))), ctx)
+    assert [type(a) for a in io(acts)] == [Plan]
+    s, acts = answer(s, ctx, 12.0, vehicle(), value=route([[0, 0], [0, 1]], 20.0, False))
+    assert not io(acts) and any(isinstance(a, Notify) for a in acts)
+    assert s.retry_at_s > 12.0
+    s, acts = decide(s, observe(12.5, vehicle(), blocked(12.5, at=(0.0, 30.0))), ctx)
+    assert not io(acts)  # waiting out the pause: no arming, no plan
+    s, acts = decide(s, observe(s.retry_at_s + 0.1, vehicle(), blocked(14.0, (0.0, 30.0))), ctx)
+    assert [type(a) for a in io(acts)] == [Plan]
+
+
+def test_arms_only_after_the_route_passes_again_and_disarms_when_takeoff_is_refused():
+    ctx = context(fly=True)
+    s = on_ground_with_mission(ctx)
+    s, acts = decide(s, observe(12.0, vehicle(mode="STABILIZE")), ctx)
+    assert io(acts) == [SetMode("GUIDED")]
+    s, acts = answer(s, ctx, 12.0, vehicle())
+    assert io(acts) == [Arm()]
+    s, acts = answer(s, ctx, 12.0, vehicle(armed=True))
+    assert io(acts) == [Takeoff(30.0)]
+    s, acts = answer(s, ctx, 12.0, vehicle(armed=True), ok=False, error="refused")
+    assert io(acts) == [Disarm()]  # never left armed on the ground
+    assert s.phase is Phase.GROUND and s.retry_at_s > 12.0
+
+
+def test_guided_takeoff_enters_the_mission_mode_once_off_the_ground():
+    ctx = context(fly=True)
+    s = on_ground_with_mission(ctx)
+    s, _ = decide(s, observe(12.0, vehicle()), ctx)
+    s, _ = answer(s, ctx, 12.0, vehicle())
+    s, acts = answer(s, ctx, 12.0, vehicle(armed=True))
+    assert s.phase is Phase.TAKEOFF and acts == [] or s.phase is Phase.TAKEOFF
+    climbing = vehicle((0.0, 0.0, 5.0), "GUIDED", armed=True, on_ground=False)
+    s, acts = decide(s, observe(14.0, climbing), ctx)
+    first = s.mission.items[1].seq
+    assert io(acts) == [SetCurrent(first)]
+    s, acts = answer(s, ctx, 14.0, climbing)
+    assert io(acts) == [SetMode("AUTO")]
+    s, acts = answer(s, ctx, 14.0, climbing)
+    assert s.mission_started
+
+
+def test_an_unsafe_route_in_auto_on_ardupilot_holds_before_any_upload():
+    ctx = context()
+    s, v = cruising(ctx)
+    pic = blocked(30.0)
+    s, acts = decide(s, observe(30.0, v, pic), ctx)
+    (hold,) = io(acts)
+    assert isinstance(hold, Hold) and s.phase is Phase.HOLD
+    assert 100.0 < hold.point_enu_m[1] < 400.0  # ahead on the route, short of the intruder
+    s, acts = answer(s, ctx, 30.1, v, picture=pic)  # hold accepted: now plan
+    (plan,) = io(acts)
+    assert isinstance(plan, Plan) and len(plan.options) == 3  # now, and two waits at P
+
+
+def test_a_refused_hold_falls_back_to_brake_then_rtl_then_says_so():
+    ctx = context()
+    s, v = cruising(ctx)
+    pic = blocked(30.0)
+    s, _ = decide(s, observe(30.0, v, pic), ctx)
+    s, acts = answer(s, ctx, 30.1, v, ok=False, error="DO_SET_MODE refused", picture=pic)
+    assert io(acts) == [SetMode("BRAKE")]
+    s, acts = answer(s, ctx, 30.2, v, ok=False, error="unsupported", picture=pic)
+    assert io(acts) == [SetMode("RTL")]
+    s, acts = answer(s, ctx, 30.3, v, ok=False, error="unsupported", picture=pic)
+    assert not io(acts) and not any(isinstance(a, Upload) for a in acts)
+    assert any(isinstance(a, Notify) and "cannot stop" in a.text for a in acts)
+
+
+def test_brake_accepted_replans_from_where_it_stops():
+    ctx = context()
+    s, v = cruising(ctx)
+    pic = blocked(30.0)
+    s, _ = decide(s, observe(30.0, v, pic), ctx)
+    s, _ = answer(s, ctx, 30.1, v, ok=False, error="refused", picture=pic)
+    s, acts = answer(s, ctx, 30.2, v, picture=pic)
+    (plan,) = io(acts)
+    assert isinstance(plan, Plan)
+    assert plan.start_enu_m[1] == pytest.approx(100.0 + 10.0**2 / (2 * 2.5))
+
+
+def test_px4_in_mission_mode_uploads_without_holding_and_flies_the_new_mission():
+    ctx = context("px4")
+    s, v = cruising(ctx, mode="MISSION")
+    pic = blocked(30.0)
+    s, acts = decide(s, observe(30.0, v, pic), ctx)
+    (plan,) = io(acts)
+    assert isinstance(plan, Plan) and len(plan.options) == 1  # no waits without a hold
+    p = plan.start_enu_m
+    detour = [p, [400.0, 400.0], [0.0, 795.0]]
+    s, acts = answer(s, ctx, 30.1, v, value=route(detour, plan.options[0][0]), picture=pic)
+    assert [type(a) for a in io(acts)] == [Upload]
+    s, acts = answer(s, ctx, 30.2, v, picture=pic)
+    assert s.phase is Phase.CRUISE and not io(acts)
+
+
+def _replanned_with_a_wait(ctx, wait_s=15.0):
+    s, v = cruising(ctx)
+    pic = blocked(30.0)
+    s, _ = decide(s, observe(30.0, v, pic), ctx)
+    s, acts = answer(s, ctx, 30.1, v, picture=pic)
+    (plan,) = io(acts)
+    p = plan.start_enu_m
+    depart = plan.options[0][0] + wait_s
+    detour = [p, [450.0, 400.0], [0.0, 795.0]]
+    s, acts = answer(s, ctx, 30.2, v, value=route(detour, depart), picture=pic)
+    s, acts = answer(s, ctx, 30.3, v, picture=pic)
+    return s, v, pic, depart
+
+
+def test_a_route_that_waits_holds_at_p_until_its_departure_is_due():
+    ctx = context()
+    s, v, pic, depart = _replanned_with_a_wait(ctx)
+    assert s.phase is Phase.DEPART and s.depart_s == depart
+    at_p = replace(v, pos_enu_m=np.array([*s.mission.path_enu_m[0], 30.0]), speed_mps=0.0)
+    s, acts = decide(s, observe(depart - 5.0, at_p, pic), ctx)
+    assert not io(acts)  # not yet
+    s, acts = decide(s, observe(depart + 0.01, at_p, pic), ctx)
+    assert io(acts) == [SetCurrent(s.mission.resume_seq)]
+    s, acts = answer(s, ctx, depart + 0.02, at_p, picture=pic)
+    assert io(acts) == [SetMode("AUTO")]
+    s, acts = answer(s, ctx, depart + 0.03, at_p, picture=pic)
+    assert s.phase is Phase.CRUISE
+
+
+def test_a_waiting_route_that_fails_its_check_replans_from_p():
+    ctx = context()
+    s, v, pic, depart = _replanned_with_a_wait(ctx)
+    p = s.mission.path_enu_m[0]
+    at_p = replace(v, pos_enu_m=np.array([*p, 30.0]), speed_mps=0.0, mode="GUIDED")
+    worse = blocked(40.0, at=(p[0] + 20.0, p[1] + 60.0))
+    s, acts = decide(s, observe(40.0, at_p, worse), ctx)
+    (plan,) = io(acts)
+    assert isinstance(plan, Plan) and np.allclose(plan.start_enu_m, p)
+
+
+def test_failed_uploads_are_retried_after_growing_pauses_then_the_safe_action():
+    ctx = context()
+    s, v = cruising(ctx)
+    pic = blocked(30.0)
+    s, _ = decide(s, observe(30.0, v, pic), ctx)
+    s, acts = answer(s, ctx, 30.1, v, picture=pic)
+    p = io(acts)[0].start_enu_m
+    s, acts = answer(s, ctx, 30.2, v, value=route([p, [450.0, 400.0], [0, 795.0]], 33.0),
+                     picture=pic)  # fmt: skip
+    t, pauses = 30.3, []
+    for _ in range(ctx.cfg.mission.upload_retries):
+        s, acts = answer(s, ctx, t, v, ok=False, error="timeout", picture=pic)
+        assert not io(acts)
+        pauses.append(s.candidate.retry_at_s - t)
+        t = s.candidate.retry_at_s + 0.01
+        s, acts = decide(s, observe(t, v, pic), ctx)
+        assert [type(a) for a in io(acts)] == [Upload]
+    assert pauses == sorted(pauses) and pauses[-1] > pauses[0]
+    s, acts = answer(s, ctx, t, v, ok=False, error="timeout", picture=pic)
+    assert s.phase is Phase.NO_ROUTE and s.candidate is None
+    # The safe action: hold, here at P, where the vehicle already holds (a checked point).
+    assert not io(acts) and s.hold_point is not None
+    assert any(isinstance(a, Notify) and "no safe route" in a.text for a in acts)
+
+
+def test_a_vehicle_the_pilot_flies_in_another_mode_is_not_held_nor_resumed():
+    ctx = context()
+    s, v = cruising(ctx, mode="LOITER")
+    pic = blocked(30.0)
+    s, acts = decide(s, observe(30.0, v, pic), ctx)
+    (plan,) = io(acts)
+    assert isinstance(plan, Plan)
+    p = plan.start_enu_m
+    s, acts = answer(s, ctx, 30.1, v, value=route([p, [450.0, 400.0], [0, 795.0]], 33.0),
+                     picture=pic)  # fmt: skip
+    s, acts = answer(s, ctx, 30.2, v, picture=pic)
+    assert s.phase is Phase.CRUISE and not io(acts)
+
+
+def test_landing_away_from_the_goal_ends_the_flight():
+    ctx = context()
+    s, v = cruising(ctx)
+    s, acts = decide(s, observe(40.0, replace(v, armed=False, on_ground=True)), ctx)
+    assert s.phase is Phase.DONE and not s.stats.reached_goal
+
+
+def test_reaching_the_goal_lands_then_is_done():
+    ctx = context()
+    s, v = cruising(ctx)
+    there = replace(v, pos_enu_m=np.array([0.0, 798.0, 30.0]))
+    s, _ = decide(s, observe(120.0, there), ctx)
+    assert s.phase is Phase.LANDING and s.stats.reached_goal
+    s, _ = decide(s, observe(140.0, replace(there, on_ground=True, armed=False)), ctx)
+    assert s.phase is Phase.DONE
+
+
+def test_decisions_are_pure():
+    """The same state and observation give the same decision, and the input is unchanged."""
+    ctx = context()
+    s, v = cruising(ctx)
+    obs = observe(30.0, v, blocked(30.0))
+    before = repr(s)
+    a = decide(s, obs, ctx)
+    b = decide(s, obs, ctx)
+    assert repr(a) == repr(b) and repr(s) == before
+
+
+def test_initial_state_is_settling():
+    assert initial_state() == LoopState(Phase.SETTLING)
