@@ -40,8 +40,30 @@ def _default_streams() -> dict[str, float]:
         "GLOBAL_POSITION_INT": 10.0,
         "SYSTEM_TIME": 1.0,
         "HOME_POSITION": 0.5,
+        "MISSION_CURRENT": 2.0,
+        "EXTENDED_SYS_STATE": 2.0,
         "ADSB_VEHICLE": 10.0,
         "UTM_GLOBAL_POSITION": 5.0,
+        # Off (rate 0): what PX4 streams on an onboard link by default at up to 250 Hz, which
+        # the companion does not use (over 1200 messages/s at 5x sim speed, measured).
+        **dict.fromkeys(
+            [
+                "HIGHRES_IMU",
+                "ATTITUDE",
+                "ATTITUDE_QUATERNION",
+                "ATTITUDE_TARGET",
+                "LOCAL_POSITION_NED",
+                "ODOMETRY",
+                "POSITION_TARGET_LOCAL_NED",
+                "SERVO_OUTPUT_RAW",
+                "VFR_HUD",
+                "ALTITUDE",
+                "DISTANCE_SENSOR",
+                "GPS_RAW_INT",
+                "TIMESYNC",
+            ],
+            0.0,
+        ),  # fmt: skip
     }
 
 
@@ -68,8 +90,10 @@ class LinkConfig:
     signing_link_id: int = 0
     streams_hz: dict[str, float] = field(default_factory=_default_streams)
     """Message name -> rate in Hz requested with SET_MESSAGE_INTERVAL on (re)discovery."""
-    stream_rerequest_s: float = 5.0
-    """Wall seconds after which a requested stream not yet seen is requested again (3 tries)."""
+    stream_rerequest_s: float = 2.0
+    """Timebase seconds after which a requested stream not yet seen is requested again; the
+    pause doubles with each try (at most 30 s), ``stream_tries`` tries in all."""
+    stream_tries: int = 8
 
 
 @dataclass
@@ -339,6 +363,7 @@ def validate(cfg: CompanionConfig, where: str = "config") -> None:
         "link.heartbeat_hz": link.heartbeat_hz,
         "link.silence_s": link.silence_s,
         "link.stream_rerequest_s": link.stream_rerequest_s,
+        "link.stream_tries": link.stream_tries,
         "intake.max_speed_mps": intake.max_speed_mps,
         "intake.max_vspeed_mps": intake.max_vspeed_mps,
         "intake.utm_min_sigma_m": intake.utm_min_sigma_m,

@@ -86,10 +86,9 @@ def test_upload_download_set_current_clear(start_sim, open_client, uploader, fla
         client.set_current(N_ITEMS + 10)
     client.clear()
     left = client.download()
-    if flavor == "ardupilot":  # home stays at seq 0
-        assert len(left) == 1 and (left[0].x, left[0].y) == (items[0].x, items[0].y)
-    else:
-        assert left == []
+    # MISSION_CLEAR_ALL leaves nothing, ArduCopter included (measured); MAVSDK instead uploads a
+    # lone home item to an ArduPilot.
+    assert len(left) == (1 if uploader == "mavsdk" and flavor == "ardupilot" else 0)
     sim.stop()
     log = sim.log_text()
     assert f"mission upload: {N_ITEMS} items accepted" in log

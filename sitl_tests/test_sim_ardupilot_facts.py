@@ -180,7 +180,10 @@ def test_mission_changes_in_flight(start_sim, client_factory):
     mission = [home, takeoff, _at(0, 150, 20, 2), _at(0, 300, 20, 3), _at(0, 450, 20, 4)]
     assert c.upload(mission) == 0
     c.recv("HOME_POSITION", 2.0)
-    assert c.set_mode(4) == 0 and c.arm() == 0 and c.set_mode(3) == 0
+    # Take off in GUIDED, then AUTO (on the ground AUTO waits for throttle: the next test).
+    assert c.set_mode(4) == 0 and c.arm() == 0 and c.command(22, 0, 0, 0, 0, 0, 0, 20.0) == 0
+    assert c.recv("GLOBAL_POSITION_INT", 5.0, lambda m: m.relative_alt > 3000) is not None
+    assert c.set_mode(3) == 0
     hb = c.recv("HEARTBEAT", 2.0, lambda m: m.get_srcSystem() == 1 and m.custom_mode == 3)
     assert (hb.base_mode, hb.system_status) == (0xD9, 4)
     assert c.recv("MISSION_CURRENT", 20.0, lambda m: m.seq == 3 and m.mission_state == 3)
@@ -221,3 +224,26 @@ def test_mission_changes_in_flight(start_sim, client_factory):
     assert c.set_mode(5) == 0
     sinking = c.recv("GLOBAL_POSITION_INT", 5.0, lambda m: m.vz > 240)
     assert sinking is not None and sinking.vz == pytest.approx(250, abs=10)
+
+
+def test_auto_on_the_ground_does_not_take_off_and_disarms_after_the_disarm_delay(
+    start_sim, client_factory
+):
+    """Measured on the real ArduCopter (AUTO_OPTIONS 0, no RC throttle in SITL): armed in
+    GUIDED, switched to AUTO with a take-off first, it stays on the ground and disarms after
+    DISARM_DELAY (10 s); with AUTO_OPTIONS 2 it takes off by itself."""
+    sim, c = _ap(start_sim, client_factory, "--gps-fix-s", "0.5", "--speedup", "20")
+    home = Item(0, 0, 16, x=round(HOME[0] * 1e7), y=round(HOME[1] * 1e7), z=HOME[2])
+    mission = [home, Item(1, 6, 22, z=20.0), _at(0, 150, 20, 2)]
+    assert c.upload(mission) == 0
+    c.recv("HOME_POSITION", 2.0)
+    assert c.set_mode(4) == 0 and c.arm() == 0 and c.set_mode(3) == 0
+    for m in c.collect(0.4):  # 8 sim s
+        if m.get_type() == "GLOBAL_POSITION_INT" and m.get_srcSystem() == 1:
+            assert m.relative_alt < 100
+    disarmed = c.recv("HEARTBEAT", 1.0, lambda m: m.get_srcSystem() == 1 and not m.base_mode & 128)
+    assert disarmed is not None
+    c.mav.param_set_send(1, 1, b"AUTO_OPTIONS", 2.0, 9)
+    assert c.recv("PARAM_VALUE", 2.0, lambda m: m.param_id == "AUTO_OPTIONS").param_value == 2.0
+    assert c.set_mode(4) == 0 and c.arm() == 0 and c.set_mode(3) == 0
+    assert c.recv("GLOBAL_POSITION_INT", 5.0, lambda m: m.relative_alt > 5000) is not None

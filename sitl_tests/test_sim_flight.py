@@ -75,9 +75,12 @@ def test_fly_mission_in_auto(start_sim, client_factory, tmp_path, flavor):
     items, first = _mission(flavor)
     assert c.upload(items) == 0
     assert c.recv("HOME_POSITION", 3.0) is not None  # sent once the fix is there
-    if flavor == "ardupilot":
-        assert c.set_mode(4) == 0  # GUIDED
-    assert c.arm() == 0
+    if flavor == "ardupilot":  # GUIDED take-off first: AUTO waits for throttle on the ground
+        assert c.set_mode(4) == 0
+        assert c.arm() == 0 and c.command(22, 0, 0, 0, 0, 0, 0, 10.0) == 0
+        assert c.recv("GLOBAL_POSITION_INT", 5.0, lambda m: m.relative_alt > 3000) is not None
+    else:
+        assert c.arm() == 0
     assert c.set_mode(*auto) == 0
     reached: list[int] = []
     deadline = time.monotonic() + 20.0
@@ -147,8 +150,11 @@ def test_guided_takeoff_rtl_and_land(start_sim, client_factory, flavor):
     assert c.arm() == 0 and c.command(400, 0) == 4  # disarm in the air refused
     # reposition (COMMAND_INT DO_REPOSITION, relative altitude) 40 m north at 20 m
     lat, lon, _ = pymap3d.enu2geodetic(0.0, 40.0, 0.0, *HOME)
-    c.mav.command_int_send(1, 1, 6, 192, 0, 0, -1, 0, 0, float("nan"),
-                           round(lat * 1e7), round(lon * 1e7), 20.0)  # fmt: skip
+    # PX4 reads DO_REPOSITION's altitude as AMSL whatever the frame (measured); ArduCopter
+    # honours the frame.
+    alt = 20.0 if flavor == "ardupilot" else HOME[2] + 20.0
+    c.mav.command_int_send(1, 1, 6, 192, 0, 0, -1, 1, 0, float("nan"),
+                           round(lat * 1e7), round(lon * 1e7), alt)  # fmt: skip
     assert c.recv("COMMAND_ACK", 2.0, lambda m: m.command == 192).result == 0
     there = c.recv(
         "GLOBAL_POSITION_INT",

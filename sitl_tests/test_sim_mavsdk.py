@@ -82,9 +82,9 @@ def test_mavsdk_mission_raw_upload_download_clear_set_current(mavsdk_system):
     mission.clear_mission()
     try:
         left = mission.download_mission()
-    except mavsdk.plugins.mission_raw.MissionRawError as exc:  # PX4: "no mission available"
-        assert flavor == "px4", exc
+    except mavsdk.plugins.mission_raw.MissionRawError:  # "no mission available"
         left = []
+    # MAVSDK "clears" an ArduPilot mission by uploading a lone home item (MISSION_COUNT 1).
     assert len(left) == (1 if flavor == "ardupilot" else 0)
 
 

@@ -39,16 +39,20 @@ def test_upload_download_clear_set_current(start_sim, client_factory, flavor):
         assert (back.param1, back.param2, back.autocontinue) == (sent.param1, sent.param2, 1)
 
     assert c.set_current(10)
-    assert c.command(224, 20) == 0
+    if flavor == "ardupilot":
+        assert c.command(224, 20) == 0
+        assert c.command(224, 100) == 2  # not in the mission: DENIED
+    else:
+        assert c.command(224, 20) == 3  # PX4 1.15: UNSUPPORTED (measured)
+        assert c.set_current(20)
     assert c.recv("MISSION_CURRENT", 2.0, lambda m: m.seq == 20) is not None
-    assert c.command(224, 100) == 2  # not in the mission: DENIED
     cur = c.recv("MISSION_CURRENT", 2.0)
     assert cur.seq == 20
     assert cur.total == (49 if flavor == "ardupilot" else 50)
 
     assert c.clear() == 0
     left = c.download()
-    assert len(left) == (1 if flavor == "ardupilot" else 0)
+    assert len(left) == 0  # ArduCopter too: home is not kept after a clear (measured)
     cur = c.recv("MISSION_CURRENT", 2.0)
     assert cur.mission_state == 1  # no mission
 

@@ -167,6 +167,16 @@ def test_mavlink_vehicles_need_a_heartbeat_and_use_their_own_clock():
     assert intake.manager.get("icao:000007") is None  # sysid and ICAO ids never mix
 
 
+def test_a_generic_multirotor_is_tracked_and_an_odid_transmitter_is_not():
+    """MAV_TYPE 43 (generic multirotor) is a vehicle; 34 (Open Drone ID) is a peripheral."""
+    intake = make_intake()
+    assert intake.handle(heartbeat(8, mav_type=43), 5.0) == "ignored"
+    assert intake.handle(global_position(8, 5000), 5.1) == "accepted"
+    assert intake.manager.get("sysid:8") is not None
+    assert intake.handle(heartbeat(9, mav_type=34), 5.0) == "ignored"
+    assert intake.handle(global_position(9, 5000), 5.1) == "no_heartbeat"
+
+
 def test_utm_uses_its_accuracy_fields():
     intake = make_intake()
     assert intake.handle(utm(9, h_acc_m=2.0, v_acc_m=3.0, vel_acc_mps=0.3), 5.0) == "accepted"

@@ -9,6 +9,7 @@ os.environ["MAVLINK20"] = "1"
 import hashlib
 import time
 
+import numpy as np
 import pytest
 from pymavlink import mavutil
 
@@ -217,13 +218,16 @@ def test_silence_and_return_are_noticed_and_streams_rerequested(autopilot):
         link.close()
 
 
-def test_unseen_stream_is_requested_again_at_most_three_times(autopilot):
+def test_unseen_stream_is_requested_again_with_growing_pauses_a_bounded_number_of_times(
+    autopilot,
+):
     fake = FakeTime()
     link = MavLink(
         LinkConfig(
             connect=f"udpout:127.0.0.1:{autopilot.port}",
             streams_hz={"ADSB_VEHICLE": 5.0},
-            stream_rerequest_s=5.0,
+            stream_rerequest_s=2.0,
+            stream_tries=4,
             silence_s=1e9,
         ),
         fake,
@@ -232,19 +236,21 @@ def test_unseen_stream_is_requested_again_at_most_three_times(autopilot):
         pump(link, autopilot, lambda: bool(autopilot.received))
         autopilot.heartbeat()
         link.wait_autopilot(3.0)
-        for _ in range(5):
-            fake.t += 5.0
+        sent_at = []
+        for _ in range(60):  # 30 s in steps of 0.5 s
+            fake.t += 0.5
+            before = sum(m.get_type() == "COMMAND_LONG" for m in autopilot.received)
             link.poll(0.0)
-        pump(
-            link,
-            autopilot,
-            lambda: sum(m.get_type() == "COMMAND_LONG" for m in autopilot.received) >= 3,
-        )
+            autopilot.drain()
+            if sum(m.get_type() == "COMMAND_LONG" for m in autopilot.received) > before:
+                sent_at.append(fake.t)
         link.poll(0.05)
         autopilot.drain()
         commands = [m for m in autopilot.received if m.get_type() == "COMMAND_LONG"]
-        assert len(commands) == 3
+        assert len(commands) == 4  # the first request and three more, then no more
         assert commands[0].param2 == pytest.approx(200000.0)  # 5 Hz = 200 ms interval
+        gaps = np.diff(sent_at)
+        assert len(gaps) >= 2 and np.all(np.diff(gaps) > 0)  # growing pauses
     finally:
         link.close()
 
@@ -360,3 +366,18 @@ def test_tcp_client_connection():
     finally:
         link.close()
         server.close()
+
+
+def test_one_list_of_non_vehicle_types_for_link_and_intake():
+    """The generic multirotor (43) is a vehicle; Open Drone ID (34), ADS-B receivers and
+    ground stations are not; the numbers are pymavlink's."""
+    from companion.mavlink import link as link_module
+    from companion.mavlink.mav_types import NON_VEHICLE_TYPES, is_vehicle
+    from companion.traffic import intake
+
+    assert is_vehicle(mavlink.MAV_TYPE_GENERIC_MULTIROTOR) and is_vehicle(43)
+    assert is_vehicle(mavlink.MAV_TYPE_QUADROTOR) and is_vehicle(mavlink.MAV_TYPE_VTOL_TILTROTOR)
+    for name in ("ODID", "ADSB", "GCS", "ONBOARD_CONTROLLER", "GIMBAL", "CAMERA", "FLARM"):
+        assert not is_vehicle(getattr(mavlink, f"MAV_TYPE_{name}"))
+    assert link_module.is_vehicle is is_vehicle and intake.is_vehicle is is_vehicle
+    assert len(NON_VEHICLE_TYPES) >= 18

@@ -25,7 +25,6 @@ from pathlib import Path
 import numpy as np
 
 from companion.config import CompanionConfig, ConfigError, load_config
-from companion.geodesy import EnuFrame
 from companion.guidance.machine import Stats
 from companion.guidance.runner import Companion
 from companion.mavlink.link import MavLink
@@ -68,39 +67,23 @@ SCENARIOS = {
 }
 
 
-class SimProcess:
-    """The simulated endpoint as a child process; stopped with SIGTERM (kill if it lingers)."""
+class ChildProgram:
+    """A program of the bench as a child process, ready once it prints its READY line; stopped
+    with SIGTERM (killed if it lingers)."""
 
-    def __init__(self, args: list[str], workdir: Path) -> None:
-        port_file = workdir / "sim.port"
-        self.log_path = workdir / "sim.log"
-        cmd = [
-            sys.executable,
-            "-m",
-            "sitl_tests.sim",
-            "--listen",
-            "udpin:127.0.0.1:0",
-            "--port-file",
-            str(port_file),
-            "--log",
-            str(self.log_path),
-            *args,
-        ]
+    def __init__(self, cmd: list[str], name: str, ready_timeout_s: float = 20.0) -> None:
+        self.name = name
         self.proc = subprocess.Popen(
-            cmd,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
-            text=True,
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
         )
         try:
-            line = self._ready_line(20.0)
+            self.ready = self._ready_line(ready_timeout_s)
         except Exception:
             self.stop()
             raise
-        if not line.startswith("READY "):
+        if not self.ready.startswith("READY"):
             self.stop()
-            raise RuntimeError(f"simulated endpoint did not start: {line!r}")
-        self.port = int(line.rsplit(":", 1)[1])
+            raise RuntimeError(f"{name} did not start: {self.ready!r}")
 
     def _ready_line(self, timeout_s: float) -> str:
         sel = selectors.DefaultSelector()
@@ -110,16 +93,26 @@ class SimProcess:
                 return self.proc.stdout.readline().strip()
         finally:
             sel.close()
-        raise RuntimeError(f"simulated endpoint gave no READY line in {timeout_s:g} s")
+        raise RuntimeError(f"{self.name} gave no READY line in {timeout_s:g} s")
 
     def stop(self) -> None:
         if self.proc.poll() is None:
             self.proc.terminate()
             try:
-                self.proc.wait(timeout=3.0)
+                self.proc.wait(timeout=5.0)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
+
+
+def start_sim(args: list[str], workdir: Path) -> tuple[ChildProgram, int]:
+    """The simulated autopilot (``python -m sitl_tests.sim``) on a free loopback UDP port."""
+    cmd = [
+        sys.executable, "-m", "sitl_tests.sim", "--listen", "udpin:127.0.0.1:0",
+        "--port-file", str(workdir / "sim.port"), "--log", str(workdir / "sim.log"), *args,
+    ]  # fmt: skip
+    sim = ChildProgram(cmd, "the simulated autopilot")
+    return sim, int(sim.ready.rsplit(":", 1)[1])
 
 
 def read_truth(path: Path) -> list[dict]:
@@ -242,6 +235,9 @@ def plot_demo(
     plt.close(fig)
 
 
+AUTOPILOTS = ("sim", "ardupilot-sitl", "px4-sitl")
+
+
 def run_demo(
     scenario: str | DemoScenario,
     speedup: float,
@@ -253,71 +249,102 @@ def run_demo(
     max_s: float = 600.0,
     on_done: Callable[[int], None] | None = None,
     lockstep: bool = True,
+    autopilot: str = "sim",
 ) -> tuple[dict, list[dict], list[dict], np.ndarray]:
     """Run one flight: a named scenario, or a DemoScenario whose ``traffic`` is a file name in
-    sitl_tests/scenarios or an absolute path. Returns (summary, truth records, events, goal ENU).
-    ``on_done(port)`` runs after the flight, before the sim stops (to inspect the vehicle).
+    sitl_tests/sim/scenarios or a path. Returns (summary, truth records, events, goal ENU).
+
+    ``autopilot``: "sim" (the simulated autopilot; in lock-step unless ``lockstep`` is False)
+    or a real one, "ardupilot-sitl" / "px4-sitl" (``sitl_tests.sim.autopilots``, at
+    ``speedup``; traffic and truth from ``sitl_tests.sim.inject``). ``max_s``: timebase
+    seconds (sim seconds in lock-step, else wall). ``on_done(port)`` runs after a flight on the
+    simulated autopilot, before it stops (to inspect the vehicle).
     """
+    if autopilot not in AUTOPILOTS:
+        raise ValueError(f"autopilot must be one of {', '.join(AUTOPILOTS)}, got {autopilot!r}")
     sc = SCENARIOS[scenario] if isinstance(scenario, str) else scenario
+    traffic = None if sc.traffic is None else SCENARIO_DIR / sc.traffic
     truth_path = workdir / "truth.jsonl"
+    cfg = replace(
+        cfg,
+        loop=replace(
+            cfg.loop,
+            fly=True,
+            max_duration_s=max_s,
+            event_log=cfg.loop.event_log or str(workdir / "events.jsonl"),
+        ),
+    )
+    goal = tuple(sc.goal_enu_m)  # east, north of the vehicle's home
+    if autopilot == "sim":
+        stats, events = _fly_sim(sc, traffic, truth_path, speedup, seed, cfg, workdir, faults,
+                                 rerequest_s, on_done, lockstep, goal)  # fmt: skip
+    else:
+        stats, events = _fly_real(autopilot.removesuffix("-sitl"), traffic, truth_path, speedup,
+                                  seed, cfg, workdir, goal)  # fmt: skip
+    truth = read_truth(truth_path)
+    goal = np.asarray(sc.goal_enu_m)
+    return summarize(truth, stats, goal, cfg, events), truth, events, goal
+
+
+def _fly_sim(sc, traffic, truth_path, speedup, seed, cfg, workdir, faults, rerequest_s, on_done,
+             lockstep, goal) -> tuple[Stats, list[dict]]:  # fmt: skip
     home = ",".join(str(x) for x in DEFAULT_HOME)
-    args = [
-        "--flavor",
-        sc.flavor,
-        f"--home={home}",
-        "--speedup",
-        str(speedup),
-        "--seed",
-        str(seed),
-        "--truth",
-        str(truth_path),
-    ]
-    if sc.traffic:
-        args += ["--traffic", str(SCENARIO_DIR / sc.traffic)]
+    args = ["--flavor", sc.flavor, f"--home={home}", "--speedup", str(speedup), "--seed",
+            str(seed), "--truth", str(truth_path)]  # fmt: skip
+    if traffic is not None:
+        args += ["--traffic", str(traffic)]
     if faults:
         args += ["--faults", faults]
     if rerequest_s is not None:
         args += ["--rerequest-s", str(rerequest_s)]
     if lockstep:
         args += ["--lockstep"]
-    sim = SimProcess(args, workdir)
+    sim, port = start_sim(args, workdir)
     link = None
     try:
-        cfg = replace(
-            cfg,
-            link=replace(cfg.link, connect=f"udpout:127.0.0.1:{sim.port}"),
-            loop=replace(
-                cfg.loop,
-                fly=True,
-                max_duration_s=max_s,
-                event_log=cfg.loop.event_log or str(workdir / "events.jsonl"),
-            ),
-        )
+        cfg = replace(cfg, link=replace(cfg.link, connect=f"udpout:127.0.0.1:{port}"))
         if lockstep and cfg.planning.work_rate_hz is None:
             cfg = replace(cfg, planning=replace(cfg.planning, work_rate_hz=NOMINAL_WORK_RATE_HZ))
-        frame = EnuFrame(*DEFAULT_HOME)
-        lat, lon, _ = frame.to_lla(np.array([*sc.goal_enu_m, 0.0]))
-        if lockstep:
-            timebase = LockstepTimebase()
-            link = MavLink(cfg.link, timebase)
+        timebase = LockstepTimebase(speedup=None) if lockstep else None
+        link = MavLink(cfg.link, timebase)
+        if timebase is not None:
             timebase.bind(link)
-        companion = Companion(cfg, (float(lat), float(lon), cfg.planning.alt_rel_m), link)
+        companion = Companion(cfg, None, link, goal_offset_enu_m=goal)
         stats = companion.run()
-        events = companion.events.events
         if on_done is not None:
-            if lockstep:
+            if timebase is not None:
                 with timebase.free_running():
-                    on_done(sim.port)
+                    on_done(port)
             else:
-                on_done(sim.port)
+                on_done(port)
         time.sleep(0.2)
     finally:
         if link is not None:
             link.close()
         sim.stop()
-    truth = read_truth(truth_path)
-    goal = np.asarray(sc.goal_enu_m)
-    return summarize(truth, stats, goal, cfg, events), truth, events, goal
+    return stats, companion.events.events
+
+
+def _fly_real(flavor, traffic, truth_path, speedup, seed, cfg, workdir, goal):
+    """A flight against a real autopilot's SITL, with traffic injected on its second link."""
+    from sitl_tests.sim.autopilots import start_autopilot
+
+    sitl = start_autopilot(flavor, workdir / flavor, speedup, home=DEFAULT_HOME)
+    injector = None
+    try:
+        cmd = [sys.executable, "-m", "sitl_tests.sim.inject", "--connect", sitl.harness_url,
+               "--truth", str(truth_path), "--seed", str(seed)]  # fmt: skip
+        if traffic is not None:
+            cmd += ["--traffic", str(traffic)]
+        injector = ChildProgram(cmd, "the traffic injector", ready_timeout_s=60.0)
+        cfg = replace(cfg, link=replace(cfg.link, connect=sitl.companion_url))
+        companion = Companion(cfg, None, goal_offset_enu_m=goal)
+        stats = companion.run()
+    finally:
+        if injector is not None:
+            injector.stop()
+        sitl.stop()
+    return stats, companion.events.events
 
 
 def main(argv: list[str] | None = None, prog: str | None = None, command: str | None = None) -> int:
@@ -325,6 +352,13 @@ def main(argv: list[str] | None = None, prog: str | None = None, command: str | 
     p.add_argument("--scenario", choices=sorted(SCENARIOS), default="crossing")
     p.add_argument("--speedup", type=float, default=10.0)
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument(
+        "--autopilot",
+        choices=AUTOPILOTS,
+        default="sim",
+        help="the simulated autopilot, or a real one's SITL build (CCRRT_ARDUPILOT_SITL, "
+        "CCRRT_PX4_SITL)",
+    )
     p.add_argument("--headless", action="store_true", help="never open a window")
     p.add_argument("--json", metavar="FILE", help="write the summary as JSON")
     p.add_argument("--plot", metavar="FILE", default="demo.png", help="picture (PNG)")
@@ -345,7 +379,7 @@ def main(argv: list[str] | None = None, prog: str | None = None, command: str | 
         workdir = Path(args.workdir or tmp)
         workdir.mkdir(parents=True, exist_ok=True)
         summary, truth, events, goal = run_demo(
-            args.scenario, args.speedup, args.seed, cfg, workdir
+            args.scenario, args.speedup, args.seed, cfg, workdir, autopilot=args.autopilot
         )
         plot_demo(
             Path(args.plot),

@@ -83,9 +83,11 @@ class Companion:
         goal_lla: tuple[float, float, float] | None,
         link: MavLink | None = None,
         executor: PlanExecutor | None = None,
+        goal_offset_enu_m: tuple[float, float] | None = None,
     ) -> None:
         self.cfg = cfg
         self.goal_lla = goal_lla  # lat, lon (deg), alt relative to home (m)
+        self.goal_offset_enu_m = goal_offset_enu_m  # or east, north of the vehicle's home (m)
         self._own_link = link is None  # a link handed in is closed by whoever opened it
         self.link = link or MavLink(cfg.link)
         self._own_executor = executor is None
@@ -151,6 +153,10 @@ class Companion:
         self.link.subscribe(
             ["ADSB_VEHICLE", "UTM_GLOBAL_POSITION", "GLOBAL_POSITION_INT"], self._on_traffic
         )
+        if self.goal_offset_enu_m is not None:
+            east, north = self.goal_offset_enu_m
+            glat, glon, _ = self.frame.to_lla(np.array([east, north, 0.0]))
+            self.goal_lla = (float(glat), float(glon), self.cfg.planning.alt_rel_m)
         if self.goal_lla is None:
             self.goal_lla = self._goal_from_vehicle_mission()
         glat, glon, _ = self.goal_lla
@@ -267,7 +273,8 @@ class Companion:
                 return self._upload(a)
             if isinstance(a, Hold):
                 lat, lon, _ = self.frame.to_lla(np.array([*a.point_enu_m[:2], 0.0]))
-                self.vehicle.reposition(lat, lon, self.cfg.planning.alt_rel_m)
+                p = self.cfg.planning
+                self.vehicle.reposition(lat, lon, p.alt_rel_m, p.cruise_speed_mps)
             elif isinstance(a, SetMode):
                 self.vehicle.set_mode(a.mode, wait=False)
             elif isinstance(a, SetCurrent):
@@ -360,9 +367,11 @@ class Companion:
     # ------------------------------------------------------------------------------ looping
 
     def run(self) -> Stats:
-        """Connect, then decide and act until done, stopped, or ``loop.max_duration_s``."""
+        """Connect (unless ``connect()`` was called), then decide and act until done, stopped,
+        or ``loop.max_duration_s``."""
         try:
-            self.connect()
+            if self.ctx is None:
+                self.connect()
             start = self.tb.monotonic()
             results: tuple[Result, ...] = ()
             while not self._stop:

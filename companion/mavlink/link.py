@@ -32,6 +32,7 @@ os.environ["MAVLINK20"] = "1"  # before pymavlink.mavutil is imported: speak MAV
 
 import hashlib
 import logging
+import math
 import threading
 from collections import deque
 from collections.abc import Callable, Iterable
@@ -44,6 +45,7 @@ from pymavlink import mavutil
 
 from companion.config import LinkConfig
 from companion.mavlink.clock import VehicleClock
+from companion.mavlink.mav_types import is_vehicle
 from companion.mavlink.timebase import WALL, Timebase
 
 mavlink = mavutil.mavlink
@@ -52,35 +54,11 @@ log = logging.getLogger(__name__)
 MAV_COMP_ID_AUTOPILOT1 = mavlink.MAV_COMP_ID_AUTOPILOT1
 MAV_COMP_ID_ONBOARD_COMPUTER = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 
-# Heartbeat types that are never an autopilot (ground stations, peripherals, us).
-_NON_VEHICLE_TYPES = frozenset(
-    {
-        mavlink.MAV_TYPE_GCS,
-        mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
-        mavlink.MAV_TYPE_GIMBAL,
-        mavlink.MAV_TYPE_ADSB,
-        mavlink.MAV_TYPE_CAMERA,
-        mavlink.MAV_TYPE_ANTENNA_TRACKER,
-        mavlink.MAV_TYPE_CHARGING_STATION,
-        mavlink.MAV_TYPE_FLARM,
-        mavlink.MAV_TYPE_SERVO,
-        mavlink.MAV_TYPE_ODID,
-        mavlink.MAV_TYPE_BATTERY,
-        mavlink.MAV_TYPE_PARACHUTE,
-        mavlink.MAV_TYPE_LOG,
-        mavlink.MAV_TYPE_OSD,
-        mavlink.MAV_TYPE_IMU,
-        mavlink.MAV_TYPE_GPS,
-        mavlink.MAV_TYPE_WINCH,
-    }
-)
-
 _FLAVORS = {
     mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot",
     mavlink.MAV_AUTOPILOT_PX4: "px4",
 }
 
-_STREAM_TRIES = 3
 _UDP_TCP_PREFIXES = ("udpin:", "udpout:", "udp:", "tcp:", "tcpin:", "udpbcast:")
 
 
@@ -317,6 +295,7 @@ class MavLink:
         self.autopilot: AutopilotInfo | None = None
         self.autopilot_alive = False
         self._last_autopilot_hb_mono = -1.0
+        self._last_clock_sample = -math.inf
         self._next_heartbeat_mono = 0.0
 
     # ----------------------------------------------------------------- lifecycle
@@ -551,7 +530,10 @@ class MavLink:
         ap = self.autopilot
         if ap is not None and src == (ap.sysid, ap.compid):
             boot_ms = getattr(msg, "time_boot_ms", None)
-            if isinstance(boot_ms, int):
+            # A clock sample every 20 ms is plenty (PX4's onboard link carries over 1000
+            # stamped messages a second at 5x; a fit per message would starve the thread).
+            if isinstance(boot_ms, int) and now - self._last_clock_sample >= 0.02:
+                self._last_clock_sample = now
                 self.clock.observe_boot_ms(boot_ms, now)
             if mtype == "SYSTEM_TIME":
                 self.clock.observe_system_time(msg.time_unix_usec, msg.time_boot_ms)
@@ -567,7 +549,7 @@ class MavLink:
                 log.exception("subscriber %r failed on %s", cb, mtype)
 
     def _on_heartbeat(self, msg: Any, src: tuple[int, int], now: float) -> None:
-        if msg.type in _NON_VEHICLE_TYPES or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+        if not is_vehicle(msg.type) or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
             return
         ap = self.autopilot
         if ap is None:
@@ -623,13 +605,18 @@ class MavLink:
             log.warning("autopilot silent for %.1f s", now - self._last_autopilot_hb_mono)
             self._emit(LinkEvent.AUTOPILOT_LOST, ap)
         if self.autopilot_alive:
+            cfg = self.config
             for msg_id, req in self._streams.items():
-                if (
-                    not req.seen
-                    and req.tries < _STREAM_TRIES
-                    and now - req.requested_mono >= self.config.stream_rerequest_s
-                ):
+                if req.seen or req.rate_hz <= 0 or req.tries >= cfg.stream_tries:
+                    continue  # (a stream turned off is asked once, and again on return)
+                pause = min(cfg.stream_rerequest_s * 2.0 ** (req.tries - 1), 30.0)
+                if now - req.requested_mono >= pause:
                     self._send_stream_request(msg_id, now)
+                    if req.tries == cfg.stream_tries:
+                        log.warning(
+                            "%s: not seen after %d requests; asking no more",
+                            mavlink.mavlink_map[msg_id].msgname, req.tries,
+                        )  # fmt: skip
 
     def _send_heartbeat(self) -> None:
         self.send(

@@ -9,8 +9,9 @@ as MISSION_ACK.type and end the transfer, except MAV_MISSION_INVALID_SEQUENCE, a
 ArduPilot keeps the upload alive and re-requests. Every failure raises ``MissionError`` naming
 the MAV_MISSION_RESULT (or the timeout) and the step.
 
-Setting the current item: MAV_CMD_DO_SET_MISSION_CURRENT, falling back to MISSION_SET_CURRENT;
-success is the MISSION_CURRENT broadcast that follows with the requested seq.
+Setting the current item: MAV_CMD_DO_SET_MISSION_CURRENT (ArduCopter acknowledges it), falling
+back to MISSION_SET_CURRENT when it is unsupported (PX4 1.15); success is an accepting
+COMMAND_ACK, or the MISSION_CURRENT broadcast with the requested seq.
 """
 
 from __future__ import annotations
@@ -286,9 +287,11 @@ class MissionClient:
                     if msg.get_type() == "MISSION_CURRENT":
                         if int(msg.seq) == seq:
                             return
-                    elif msg.command == cmd and msg.result != mavlink.MAV_RESULT_ACCEPTED:
+                    elif msg.command == cmd:
+                        if msg.result == mavlink.MAV_RESULT_ACCEPTED:
+                            return  # ArduCopter: accepted; MISSION_CURRENT may show the nav seq
                         if msg.result == mavlink.MAV_RESULT_UNSUPPORTED:
-                            use_command = False  # an autopilot without the command: legacy path
+                            use_command = False  # PX4 1.15: MISSION_SET_CURRENT instead
                             break
                         raise MissionError(
                             "set current", f"seq {seq} refused with MAV_RESULT {msg.result}"

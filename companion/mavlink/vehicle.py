@@ -191,12 +191,39 @@ class Vehicle:
         self, command: int, *params: float, timeout_s: float = 1.0, retries: int = 3, name: str = ""
     ) -> int:
         """COMMAND_LONG until its COMMAND_ACK arrives; returns MAV_RESULT, raises on refusal."""
+
+        def send(attempt: int) -> None:
+            self.link.command_long(command, *params, confirmation=min(attempt, 255))
+
+        return self._acknowledged(command, send, timeout_s, retries, name)
+
+    def command_int(
+        self,
+        command: int,
+        frame: int,
+        params: tuple[float, float, float, float],
+        lat_deg: float,
+        lon_deg: float,
+        z: float,
+        timeout_s: float = 1.0,
+        retries: int = 3,
+        name: str = "",
+    ) -> int:
+        """COMMAND_INT (position in degE7) until its COMMAND_ACK arrives, as ``command``."""
+        ap = self.link.autopilot
+        msg = self.link.mav.command_int_encode(
+            ap.sysid, ap.compid, frame, command, 0, 0, *params,
+            int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7)), z,
+        )  # fmt: skip
+        return self._acknowledged(command, lambda _: self.link.send(msg), timeout_s, retries, name)
+
+    def _acknowledged(self, command: int, send, timeout_s: float, retries: int, name: str) -> int:
         label = name or mavlink.enums["MAV_CMD"][command].name
         with self.link.queue(
             {"COMMAND_ACK"}, lambda m: self._from_autopilot(m) and m.command == command
         ) as acks:
             for attempt in range(retries + 1):
-                self.link.command_long(command, *params, confirmation=attempt)
+                send(attempt)
                 ack = acks.get(timeout_s)
                 while ack is not None and ack.result == mavlink.MAV_RESULT_IN_PROGRESS:
                     ack = acks.get(timeout_s)
@@ -230,62 +257,26 @@ class Vehicle:
         self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, name="arm")
         self.wait_for(lambda s: s.armed, timeout_s, "armed")
 
-    def reposition(self, lat_deg: float, lon_deg: float, alt_rel_m: float) -> None:
-        """Fly to a point and hold there: ArduPilot GUIDED target, PX4 DO_REPOSITION (Hold)."""
-        ap = self.link.autopilot
-        if self.flavor == "ardupilot":
-            if self.state.mode != "GUIDED":
-                self.set_mode("GUIDED", wait=False)
-            ignore_all_but_position = 0b0000_1111_1111_1000
-            self.link.send(
-                self.link.mav.set_position_target_global_int_encode(
-                    0,
-                    ap.sysid,
-                    ap.compid,
-                    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                    ignore_all_but_position,
-                    int(round(lat_deg * 1e7)),
-                    int(round(lon_deg * 1e7)),
-                    alt_rel_m,
-                    0,
-                    0,
-                    0,
-                    0,
-                    0,
-                    0,
-                    0,
-                    0,
-                )
-            )
-            return
-        with self.link.queue(
-            {"COMMAND_ACK"},
-            lambda m: self._from_autopilot(m) and m.command == mavlink.MAV_CMD_DO_REPOSITION,
-        ) as acks:
-            for _ in range(4):
-                self.link.send(
-                    self.link.mav.command_int_encode(
-                        ap.sysid,
-                        ap.compid,
-                        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                        mavlink.MAV_CMD_DO_REPOSITION,
-                        0,
-                        0,
-                        -1.0,
-                        mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE,
-                        0.0,
-                        float("nan"),
-                        int(round(lat_deg * 1e7)),
-                        int(round(lon_deg * 1e7)),
-                        alt_rel_m,
-                    )
-                )
-                ack = acks.get(1.0)
-                if ack is not None:
-                    if ack.result != mavlink.MAV_RESULT_ACCEPTED:
-                        raise VehicleCommandError(f"DO_REPOSITION refused: result {ack.result}")
-                    return
-        raise VehicleCommandError("DO_REPOSITION: no COMMAND_ACK")
+    def reposition(
+        self, lat_deg: float, lon_deg: float, alt_rel_m: float, speed_mps: float = -1.0
+    ) -> None:
+        """Fly to a point and hold there: MAV_CMD_DO_REPOSITION with "change mode" (ArduCopter
+        switches to GUIDED, PX4 to Hold), acknowledged. The altitude goes as metres above sea
+        level in MAV_FRAME_GLOBAL_INT: PX4 1.15 reads DO_REPOSITION's altitude as AMSL whatever
+        the frame (measured: a relative 30 m flew it into the ground), ArduCopter honours the
+        frame. ``speed_mps`` is the ground speed to fly there at (-1: the autopilot's own)."""
+        home = self.state.home
+        if home is None:
+            raise VehicleCommandError("DO_REPOSITION: the vehicle's home is not known yet")
+        self.command_int(
+            mavlink.MAV_CMD_DO_REPOSITION,
+            mavlink.MAV_FRAME_GLOBAL_INT,
+            (speed_mps, mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0.0, float("nan")),
+            lat_deg,
+            lon_deg,
+            home[2] + alt_rel_m,
+            name="DO_REPOSITION",
+        )
 
     def statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_WARNING) -> None:
         """Tell the ground station (STATUSTEXT, at most 50 characters)."""

@@ -36,6 +36,7 @@ import numpy as np
 from companion.config import IntakeConfig
 from companion.geodesy import EnuFrame
 from companion.mavlink.clock import VehicleClock
+from companion.mavlink.mav_types import is_vehicle
 from companion.traffic.measurement import Measurement
 from companion.traffic.track_manager import TrackManager
 
@@ -56,10 +57,6 @@ UTM_POSITION_AVAILABLE = 4
 UTM_ALTITUDE_AVAILABLE = 8
 UTM_HORIZONTAL_VELO_AVAILABLE = 32
 UTM_VERTICAL_VELO_AVAILABLE = 64
-
-# HEARTBEAT types that are not vehicles (MAV_TYPE): GCS, onboard controller, gimbal, ADS-B
-# receiver, camera, antenna tracker, and other peripherals.
-_NON_VEHICLE_TYPES = frozenset({5, 6, 18, 26, 27, 30, 31, 32, 36, 37, 38, 39, 40, 41, 42, 43})
 
 TRAFFIC_TYPES = frozenset({"ADSB_VEHICLE", "UTM_GLOBAL_POSITION", "GLOBAL_POSITION_INT"})
 _SOURCE_REBOOT_S = 10.0
@@ -273,7 +270,7 @@ class TrafficIntake:
     def _on_heartbeat(self, msg: Any, src: int | None, rx_t_s: float | None) -> None:
         if src is None or src == self.ownship_sysid:
             return
-        if _int(msg, "type") in _NON_VEHICLE_TYPES or _int(msg, "autopilot") == 8:
+        if not is_vehicle(_int(msg, "type")) or _int(msg, "autopilot") == 8:
             return
         if src not in self._vehicles and len(self._vehicles) >= 256:
             return

@@ -142,8 +142,11 @@ class Commands:
         elif cmd == MAV_CMD_DO_CHANGE_SPEED:
             result = v.set_speed(p[1])
         elif cmd == MAV_CMD_DO_SET_MISSION_CURRENT:
-            ok = self.server.set_current_command(int(p[0]), reset=p[1] > 0.5)
-            result = ACCEPTED if ok else DENIED
+            if not self.flavor.set_current_command:
+                result = UNSUPPORTED  # PX4 1.15 (measured): MISSION_SET_CURRENT only
+            else:
+                ok = self.server.set_current_command(int(p[0]), reset=p[1] > 0.5)
+                result = ACCEPTED if ok else DENIED
         elif cmd == MAV_CMD_DO_REPOSITION:
             result = self._reposition(p, frame)
         elif cmd == MAV_CMD_SET_MESSAGE_INTERVAL:
@@ -165,19 +168,28 @@ class Commands:
             self.send(after, key)
 
     def _reposition(self, p: list[float], frame: int) -> int:
+        """MAV_CMD_DO_REPOSITION as the real autopilots answer it (measured): ArduCopter
+        switches to GUIDED when asked to (param2 bit 0) and refuses it in AUTO otherwise,
+        honouring the frame's altitude; PX4 flies there in Hold at param1 m/s (its cruise speed
+        for -1), reading the altitude as AMSL whatever the frame."""
         v = self.vehicle
         if any(math.isnan(x) for x in p[4:6]):
             return DENIED
+        change_mode = int(p[1]) & 1
         alt = p[6]
         if math.isnan(alt):
             alt_amsl = v.home_lla[2] + v.pos[2]
-        elif frame in mi.RELATIVE_FRAMES:
+        elif frame in mi.RELATIVE_FRAMES and self.flavor.name != "px4":
             alt_amsl = v.home_lla[2] + alt
         else:
             alt_amsl = alt
-        if p[0] > 0:
-            v.set_speed(p[0])
-        return v.goto(v.lla_to_enu(p[4], p[5], alt_amsl))
+        if self.flavor.name == "ardupilot" and v.mode != "GUIDED":
+            if not change_mode:
+                return DENIED
+            if v.set_mode("GUIDED") != ACCEPTED:
+                return FAILED
+        speed = p[0] if p[0] > 0 else None
+        return v.goto(v.lla_to_enu(p[4], p[5], alt_amsl), speed)
 
     def _set_interval(self, msg_id: int, interval_us: float) -> int:
         if msg_id == ADSB_VEHICLE_ID:

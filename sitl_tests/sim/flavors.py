@@ -52,6 +52,7 @@ ARDUCOPTER_MODES: dict[str, int] = {
     "LOITER": 5,
     "RTL": 6,
     "LAND": 9,
+    "BRAKE": 17,
 }
 
 
@@ -111,6 +112,11 @@ class Flavor:
     adsb_needs_request: bool  # ArduPilot: no ADSB_VEHICLE on a link until interval for 246 set
     adsb_max_rate_hz: float  # ArduPilot re-sends its traffic list at most about 1 Hz
     adsb_list_radius_m: float  # ArduPilot ADSB_LIST_RADIUS; PX4 forwards everything (inf)
+    adsb_flags: int  # ADSB_VEHICLE flags as the autopilot re-sends its traffic
+    set_current_command: bool  # MAV_CMD_DO_SET_MISSION_CURRENT supported (PX4 1.15: no)
+    auto_takeoff_on_ground: bool  # AUTO/Mission starts a take-off from the ground by itself
+    guided_speed_mps: float  # speed of a reposition / GUIDED target when none is given
+    disarm_idle_s: float  # armed on the ground without taking off: disarms after this long
     version: tuple[int, int, int]
 
     def custom_mode(self, mode: str) -> int:
@@ -186,6 +192,11 @@ ARDUPILOT = Flavor(
     adsb_needs_request=True,
     adsb_max_rate_hz=1.0,
     adsb_list_radius_m=2000.0,
+    adsb_flags=0x1FF,  # with SIMULATED (SIM_ADSB)
+    set_current_command=True,
+    auto_takeoff_on_ground=False,  # needs throttle or AUTO_OPTIONS 2 (measured)
+    guided_speed_mps=10.0,  # WPNAV_SPEED, whatever speed the mission set (measured)
+    disarm_idle_s=10.0,  # DISARM_DELAY
     version=(4, 7, 0),
 )
 
@@ -216,6 +227,11 @@ PX4 = Flavor(
     adsb_needs_request=False,
     adsb_max_rate_hz=float("inf"),
     adsb_list_radius_m=float("inf"),
+    adsb_flags=0x3F,  # PX4's own re-send: no VERTICAL_VELOCITY_VALID (measured)
+    set_current_command=False,
+    auto_takeoff_on_ground=True,
+    guided_speed_mps=5.0,  # MPC_XY_CRUISE
+    disarm_idle_s=10.0,  # COM_DISARM_PRFLT
     version=(1, 15, 0),
 )
 

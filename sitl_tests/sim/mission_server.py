@@ -34,8 +34,9 @@ import os
 os.environ["MAVLINK20"] = "1"
 
 import logging
+import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
@@ -245,7 +246,7 @@ class MissionServer:
             return
         if msg.count == 0:
             self.upload = None
-            self.items = [self.home_item()] if self.flavor.home_at_seq0 else []
+            self.items = []  # ArduCopter too: a download right after gives MISSION_COUNT 0
             self.vehicle.on_cleared()
             self._ack(key, sysid, compid, ACCEPTED)
             if self.flavor.name == "ardupilot":
@@ -410,7 +411,7 @@ class MissionServer:
             return
         if self.download is not None:
             self.download.last_s = self.t_s
-        item = self.items[msg.seq]
+        item = self._as_stored(self.items[msg.seq])
         as_int = msg.get_type() == "MISSION_REQUEST_INT"
         if not as_int and self.flavor.name == "ardupilot":
             self._warn_once("got MISSION_REQUEST; use MISSION_REQUEST_INT!")
@@ -453,6 +454,26 @@ class MissionServer:
                 0,
             )
         self.send(out, key)
+
+    def _as_stored(self, item: mi.MissionItem) -> mi.MissionItem:
+        """What a download gives back: the fields the autopilot keeps (measured on the real
+        ones, ../shared/*/README.md and sitl_tests/test_real_autopilots.py). ArduCopter: seq 0
+        is its own home; NAV_WAYPOINT keeps no acceptance / pass radius (param2, param3 0);
+        NAV_LAND's param4 comes back 1; NAV_LOITER_TIME keeps param3's sign only and no param2.
+        PX4: NAV_LOITER_TIME's NaN param4 comes back 0."""
+        if self.flavor.name == "ardupilot":
+            if item.seq == 0:
+                lat, lon, alt = self.vehicle.home_lla
+                return replace(item, x=int(round(lat * 1e7)), y=int(round(lon * 1e7)), z=alt)
+            if item.command == mi.NAV_WAYPOINT:
+                return replace(item, param2=0.0, param3=0.0)
+            if item.command == mi.NAV_LAND:
+                return replace(item, param4=1.0)
+            if item.command == mi.NAV_LOITER_TIME:
+                return replace(item, param2=0.0, param3=-1.0 if item.param3 < 0 else 1.0)
+        elif item.command == mi.NAV_LOITER_TIME and math.isnan(item.param4):
+            return replace(item, param4=0.0)
+        return item
 
     def _reported_frame(self, item: mi.MissionItem, as_int: bool) -> int:
         if self.flavor.report_non_int_frames:
@@ -497,7 +518,7 @@ class MissionServer:
                 # devguide mission page, "ArduPilot": a mission cannot be cleared while it runs
                 self._ack(key, sysid, compid, ERROR, mtype)
                 return
-            self.items = [self.home_item()] if self.flavor.home_at_seq0 else []
+            self.items = []  # ArduCopter too (measured): home is not kept at seq 0
             self.vehicle.on_cleared()
         self._ack(key, sysid, compid, ACCEPTED, mtype)
 

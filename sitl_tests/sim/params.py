@@ -29,6 +29,7 @@ ARDUPILOT_PARAMS = {
     "LAND_SPEED": 50.0,
     "RTL_ALT": 1500.0,
     "ADSB_TYPE": 1.0,
+    "AUTO_OPTIONS": 0.0,
     "ADSB_LIST_RADIUS": 2000.0,
     "MIS_TOTAL": 0.0,
 }
@@ -65,6 +66,9 @@ class Params:
         v = self.vehicle
         if name in ("WPNAV_SPEED", "MPC_XY_CRUISE") and value > 0:
             v.cruise_mps = value / 100.0 if name == "WPNAV_SPEED" else value
+            v.guided_speed_mps = v.cruise_mps
+        elif name == "AUTO_OPTIONS":
+            v.auto_takeoff = bool(int(value) & 2)
         elif name == "WPNAV_RADIUS" and value > 0:
             v.acceptance_radius_m = value / 100.0
         elif name == "NAV_ACC_RAD" and value > 0:

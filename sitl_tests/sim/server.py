@@ -185,9 +185,10 @@ class Sim:
             self.flavor, self.vehicle, self.server, self.streams, self.telemetry, self.send
         )
         self.params = Params(self.vehicle)
-        self.intruders = (
-            tr.load_traffic(args.traffic, self.vehicle.lla_to_enu) if args.traffic else []
-        )
+        self.traffic = tr.Traffic([])
+        if args.traffic:
+            self.traffic = tr.load_traffic(args.traffic, self.vehicle.lla_to_enu)
+        self.intruders = self.traffic.intruders
         # line-buffered, so a test may read the truth while the sim runs
         self.truth = open(args.truth, "w", buffering=1) if args.truth else None  # noqa: SIM115
         self.t_s = 0.0
@@ -269,10 +270,13 @@ class Sim:
 
     def _step(self) -> None:
         dt = PHYSICS_DT_S
+        tt = self.traffic.time(self.t_s)
         for intr in self.intruders:
-            if intr.active(self.t_s):
-                intr.step(self.t_s, dt, self.rng_traffic)
+            if tt is not None and intr.active(tt):
+                intr.step(tt, dt, self.rng_traffic)
         self.vehicle.step(dt)
+        if self.vehicle.armed and not self.vehicle.landed:
+            self.traffic.took_off(self.t_s)
         self.steps += 1
         self.t_s = self.vehicle.t_s = self.steps * dt  # no drift from summing dt
         self.time_filter.t_s = self.t_s
@@ -332,7 +336,9 @@ class Sim:
 
     # ---- traffic ----------------------------------------------------------------------------
     def _traffic_reports(self) -> None:
-        t = self.t_s
+        t = self.traffic.time(self.t_s)
+        if t is None:
+            return
         for intr in self.intruders:
             if not intr.active(t):
                 continue
@@ -411,8 +417,9 @@ class Sim:
             },
             "intruders": {},
         }
+        tt = self.traffic.time(self.t_s)
         for intr in self.intruders:
-            if not intr.active(self.t_s):
+            if tt is None or not intr.active(tt):
                 continue
             ilat, ilon, ialt = v.enu_to_lla(intr.pos)
             rec["intruders"][intr.ident] = {

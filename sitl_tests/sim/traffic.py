@@ -1,5 +1,8 @@
 """Traffic: intruders from the ``--traffic`` JSON file, their true motion and their reports.
 
+A traffic file is ``{"times_from": "boot" | "takeoff", "intruders": [...]}``; with "takeoff"
+every time in it counts from the ownship's take-off (``Traffic``).
+
 Motion (ENU metres, m/s, sim seconds, relative to home): constant velocity plus white-noise
 acceleration of power spectral density ``accel_psd`` (m^2/s^3 per axis: over a step dt the
 velocity changes by N(0, accel_psd * dt) per axis) and optional coordinated horizontal turns
@@ -127,8 +130,30 @@ def _number(d: dict, key: str, default: float, where: str, lo: float = 0.0) -> f
     return value
 
 
-def load_traffic(path: str | Path, lla_to_enu) -> list[Intruder]:
-    """Read a traffic file (format in ``../ccrrt_contract`` / README); errors name the intruder.
+@dataclass
+class Traffic:
+    """The intruders of a traffic file and the clock their times (``start_s``, ``stop_s``,
+    turns) are on: the autopilot's boot, or with ``"times_from": "takeoff"`` the ownship's
+    take-off (the first instant it is armed and off the ground), so that an encounter happens
+    the same way however long the autopilot took to be ready."""
+
+    intruders: list[Intruder]
+    from_takeoff: bool = False
+    takeoff_s: float | None = None  # boot time of the take-off, once seen
+
+    def time(self, boot_s: float) -> float | None:
+        """Traffic time at autopilot boot time ``boot_s``; None before the take-off."""
+        if not self.from_takeoff:
+            return boot_s
+        return None if self.takeoff_s is None else boot_s - self.takeoff_s
+
+    def took_off(self, boot_s: float) -> None:
+        if self.takeoff_s is None:
+            self.takeoff_s = boot_s
+
+
+def load_traffic(path: str | Path, lla_to_enu) -> Traffic:
+    """Read a traffic file (keys in the module docstring and README); errors name the intruder.
 
     ``lla_to_enu(lat, lon, alt_amsl) -> np.ndarray`` converts ``start_lla`` to ENU from home.
     """
@@ -141,6 +166,14 @@ def load_traffic(path: str | Path, lla_to_enu) -> list[Intruder]:
         raise ValueError(f"--traffic: {path} is not valid JSON: {exc}") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("intruders"), list):
         raise ValueError(f"--traffic: {path} needs an object with an 'intruders' list")
+    unknown_top = set(doc) - {"intruders", "times_from"}
+    if unknown_top:
+        raise ValueError(f"--traffic: {path}: unknown key(s) {sorted(unknown_top)}")
+    times_from = doc.get("times_from", "boot")
+    if times_from not in ("boot", "takeoff"):
+        raise ValueError(
+            f"--traffic: {path}: 'times_from' must be 'boot' or 'takeoff', got {times_from!r}"
+        )
     out: list[Intruder] = []
     seen: set[str] = set()
     for i, d in enumerate(doc["intruders"]):
@@ -222,7 +255,7 @@ def load_traffic(path: str | Path, lla_to_enu) -> list[Intruder]:
         intruder.next_report_s = intruder.start_s
         intruder.next_heartbeat_s = intruder.start_s
         out.append(intruder)
-    return out
+    return Traffic(out, from_takeoff=times_from == "takeoff")
 
 
 def heading_cdeg(vel_enu: np.ndarray) -> int:

@@ -48,6 +48,7 @@ class Leg:
     end: np.ndarray
     end_speed_mps: float = 0.0
     accept_radius_m: float = 2.0
+    speed_mps: float | None = None  # None: the cruise speed
 
 
 class Vehicle:
@@ -70,6 +71,7 @@ class Vehicle:
         self.landed = True
         self.mode = flavor.boot_mode
         self.cruise_mps = flavor.cruise_speed_mps
+        self.guided_speed_mps = flavor.guided_speed_mps
         self.acceptance_radius_m = flavor.acceptance_radius_m
         self.takeoff_alt_m = flavor.takeoff_alt_m
         self.rtl_alt_m = flavor.rtl_alt_m
@@ -81,6 +83,8 @@ class Vehicle:
         self.vertical_only = False
         self.landing = False
         self.land_t_s: float | None = None
+        self.armed_t_s: float | None = None  # armed on the ground, not yet taken off, since
+        self.auto_takeoff = False  # ArduCopter AUTO_OPTIONS bit 2: take off in AUTO by itself
         # mission execution
         self.current_seq = 1 if flavor.home_at_seq0 else 0
         self.active: mi.MissionItem | None = None
@@ -166,6 +170,7 @@ class Vehicle:
                 return self.flavor.arming_refused_result
         self.armed = True
         self.land_t_s = None
+        self.armed_t_s = self.t_s
         self._text("Arming motors")
         self.events.append(("home",))
         if self.mode == "AUTO":
@@ -211,13 +216,17 @@ class Vehicle:
         self.mode = mode
         self.rtl_phase = None
         self.landing = False
+        if mode == "GUIDED" and self.flavor.name == "ardupilot":
+            # ArduCopter flies GUIDED at WPNAV_SPEED, and AUTO resumes at it: the mission's
+            # DO_CHANGE_SPEED is lost until one is flown again (measured).
+            self.cruise_mps = self.guided_speed_mps
         if mode == "AUTO":
             if self.mission_complete:
                 self.mission_complete = False
                 self.current_seq = self.first_seq
             if previous != "AUTO" and self.armed:
                 self._start_item(self.current_seq)
-        elif mode in ("LOITER", "GUIDED", "STABILIZE", "POSCTL"):
+        elif mode in ("LOITER", "GUIDED", "STABILIZE", "POSCTL", "BRAKE"):
             self._hold_here()
         elif mode == "TAKEOFF":
             self._takeoff_to(self.takeoff_alt_m)
@@ -240,15 +249,17 @@ class Vehicle:
         self._takeoff_to(alt)
         return ACCEPTED
 
-    def goto(self, target_enu: np.ndarray) -> int:
-        """Reposition (GUIDED target / PX4 DO_REPOSITION)."""
+    def goto(self, target_enu: np.ndarray, speed_mps: float | None = None) -> int:
+        """Reposition (GUIDED target / PX4 DO_REPOSITION), at ``speed_mps`` or the flavor's
+        reposition speed (ArduCopter WPNAV_SPEED, PX4 MPC_XY_CRUISE)."""
         if not self.armed or self.landed:
             return FAILED
         if self.flavor.name == "px4":
             self.mode = "LOITER"
         elif self.mode != "GUIDED":
             return FAILED
-        self.leg = Leg(self.pos.copy(), np.asarray(target_enu, float), 0.0, 1.0)
+        speed = speed_mps or self.guided_speed_mps
+        self.leg = Leg(self.pos.copy(), np.asarray(target_enu, float), 0.0, 1.0, speed)
         self.vertical_only = False
         return ACCEPTED
 
@@ -324,7 +335,12 @@ class Vehicle:
 
     # ---- mission execution ------------------------------------------------------------------
     def _hold_here(self) -> None:
+        """Hold where a stop from the current velocity ends (as a BRAKE or a GUIDED stop)."""
+        v = self.vel[:2]
+        speed = float(np.linalg.norm(v))
         self.hold = self.pos.copy()
+        if speed > 0.1:
+            self.hold[:2] += v * speed / (2 * 0.7 * self.flavor.accel_mps2)
         self.leg = None
         self.vertical_only = False
 
@@ -336,6 +352,7 @@ class Vehicle:
         self.vertical_only = True
         if self.armed:
             self.landed = False
+            self.armed_t_s = None
 
     def _start_item(self, seq: int) -> None:
         """Begin executing item ``seq`` (caches a copy, as ArduPilot does)."""
@@ -373,6 +390,11 @@ class Vehicle:
         self.rtl_phase = None
         target = self.item_target(item) if item.command in mi.POSITION_COMMANDS else self.pos
         if item.command == mi.NAV_TAKEOFF or (self.landed and self.flavor.name == "px4"):
+            if self.landed and not (self.flavor.auto_takeoff_on_ground or self.auto_takeoff):
+                # ArduCopter on the ground in AUTO waits for throttle (none in SITL) unless
+                # AUTO_OPTIONS has bit 2; disarmed after DISARM_DELAY (measured).
+                self.hold = self.pos.copy()
+                return
             alt = target[2] if item.command == mi.NAV_TAKEOFF else max(target[2], 2.5)
             self._takeoff_to(alt)
             return
@@ -461,7 +483,7 @@ class Vehicle:
     def _track(self, leg: Leg, dt: float) -> None:
         a_max = self.flavor.accel_mps2
         a_p = 0.7 * a_max
-        cruise = self.cruise_mps
+        cruise = leg.speed_mps or self.cruise_mps
         p = self.pos[:2]
         a, b = leg.start[:2], leg.end[:2]
         ab = b - a
@@ -555,9 +577,13 @@ class Vehicle:
             self._complete()
 
     def _maybe_auto_disarm(self) -> None:
+        """After a landing (1 s ArduPilot, 2 s PX4), or armed on the ground without taking off
+        (the flavor's disarm_idle_s: ArduCopter DISARM_DELAY, PX4 COM_DISARM_PRFLT, 10 s)."""
         delay = 1.0 if self.flavor.name == "ardupilot" else 2.0
-        if self.land_t_s is not None and self.t_s - self.land_t_s >= delay:
+        idle = self.armed_t_s is not None and self.t_s - self.armed_t_s >= self.flavor.disarm_idle_s
+        if (self.land_t_s is not None and self.t_s - self.land_t_s >= delay) or idle:
             self.land_t_s = None
+            self.armed_t_s = None
             self._disarm()
 
     def _guidance(self, dt: float) -> None:

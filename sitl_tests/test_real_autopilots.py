@@ -1,0 +1,191 @@
+"""The companion against the real flight stacks: ArduCopter 4.7 SITL and PX4 1.15 SITL (SIH).
+
+The builds come from ``CCRRT_ARDUPILOT_SITL`` (the arducopter binary) and ``CCRRT_PX4_SITL``
+(the px4 folder); each test is skipped, saying why, when its variable is unset (``.ci/run``
+sets them when ``../shared`` has the builds). Every test starts its own autopilot in a folder
+of its own and stops it; they run one at a time (PX4 SITL cannot share its UDP ports).
+
+Separation is measured from the autopilot's own GLOBAL_POSITION_INT (the injector's truth file,
+``sitl_tests/sim/inject.py``), not from the companion's belief. Speeds: ArduCopter
+``--speedup 5``, PX4 ``PX4_SIM_SPEED_FACTOR`` 5 (both lock-step with their physics: on a busy
+machine they slow down, they do not skip); the companion runs on the wall clock, as on a vehicle.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.apps.demo import DemoScenario, run_demo
+from companion.config import CompanionConfig
+from companion.geodesy import EnuFrame
+from companion.mavlink.link import MavLink, mavlink
+from companion.mavlink.mission_client import MissionClient
+from companion.mavlink.mission_items import build_mission
+from companion.mavlink.vehicle import Vehicle
+from companion.mavlink.verify import mission_differences
+from sitl_tests.relay import Relay
+from sitl_tests.sim import autopilots
+
+SPEEDUP = 5.0
+FLAVORS = ["ardupilot", "px4"]
+
+
+def _needs(flavor: str) -> None:
+    try:
+        autopilots.ardupilot_binary() if flavor == "ardupilot" else autopilots.px4_folder()
+    except autopilots.AutopilotUnavailable as exc:
+        pytest.skip(f"no real {flavor} SITL: {exc}")
+
+
+@pytest.fixture
+def sitl(tmp_path):
+    """Factory: ``sitl(flavor)`` starts that autopilot; every one is stopped afterwards."""
+    started: list[autopilots.Sitl] = []
+
+    def _start(flavor: str, **kw) -> autopilots.Sitl:
+        _needs(flavor)
+        s = autopilots.start_autopilot(flavor, tmp_path / flavor, SPEEDUP, **kw)
+        started.append(s)
+        return s
+
+    try:
+        yield _start
+    finally:
+        for s in started:
+            s.stop()
+
+
+def _connect(url: str) -> tuple[MavLink, Vehicle, MissionClient]:
+    cfg = CompanionConfig().link
+    cfg.connect = url
+    link = MavLink(cfg).start()
+    link.wait_autopilot(60.0)
+    vehicle = Vehicle(link)
+    link.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+    vehicle.wait_for(lambda s: s.home is not None, 60.0, "HOME_POSITION")
+    return link, vehicle, MissionClient(link)
+
+
+@pytest.mark.parametrize("flavor", FLAVORS)
+def test_mission_round_trip_matches_the_tolerated_differences(sitl, flavor):
+    """Upload, download, verify, set current, clear against the real autopilot; the fields it
+    gives back changed are exactly the documented table (companion/mavlink/verify.py)."""
+    s = sitl(flavor)
+    link, vehicle, missions = _connect(s.companion_url)
+    try:
+        home = vehicle.state.home
+        frame = EnuFrame(*home)
+        path = np.array([[0.0, 0.0], [0.0, 200.0], [100.0, 400.0], [0.0, 600.0]])
+        mission = build_mission(path, frame, home, 30.0, 10.0, 3.0, "land", flavor, True)
+        report = missions.upload(mission.items)
+        assert report.ack_seen
+        stored = missions.download()
+        assert mission_differences(mission.items, stored, flavor) == []
+        sent = {i.seq: i for i in mission.items}
+        got = {i.seq: i for i in stored}
+        wp = mission.waypoint_seq[0]
+        land = len(mission.items) - 1
+        if flavor == "ardupilot":
+            # The table, pinned: what ArduCopter gives back changed.
+            assert got[0].z == pytest.approx(home[2], abs=0.5)  # its own home at seq 0
+            assert (sent[wp].param2, got[wp].param2) == (3.0, 0.0)  # no acceptance radius
+            assert (sent[land].param4, got[land].param4) == (0.0, 1.0)
+            speed = next(k for k, i in sent.items() if i.command == 178)
+            assert (sent[speed].frame, got[speed].frame) == (2, 0)
+            assert (sent[1].frame, got[1].frame) == (6, 3)  # takeoff, non-INT form
+        else:
+            for k in sent:  # PX4: every field as sent
+                a, b = sent[k], got[k]
+                assert (a.frame, a.command, a.x, a.y) == (b.frame, b.command, b.x, b.y)
+                for name in ("param1", "param2", "param3", "param4", "z"):
+                    x, y = getattr(a, name), getattr(b, name)
+                    assert (np.isnan(x) and np.isnan(y)) or x == pytest.approx(y, abs=1e-4)
+        missions.set_current(wp)
+        missions.clear()
+        assert missions.download() == []  # ArduCopter too: its home is not kept at seq 0
+    finally:
+        link.close()
+
+
+def _parked_traffic(tmp_path: Path) -> str:
+    """An ADS-B UAV hovering on the straight route, 300 m north of home, from boot."""
+    doc = {
+        "times_from": "boot",
+        "intruders": [
+            {"kind": "adsb", "icao": "ABCDEF", "callsign": "PARKED", "emitter_type": 14,
+             "start_enu_m": [0.0, 300.0, 30.0], "vel_enu_mps": [0.0, 0.0, 0.0],
+             "rate_hz": 1.0, "pos_noise_m": 3.0, "alt_noise_m": 3.0, "vel_noise_mps": 0.2}
+        ],
+    }  # fmt: skip
+    path = tmp_path / "parked.json"
+    path.write_text(json.dumps(doc))
+    return str(path)
+
+
+def _check_flight(summary: dict, truth: list[dict], events: list[dict]) -> None:
+    assert summary["reached_goal"], summary
+    assert summary["unchecked_uploads"] == 0
+    assert summary["min_separation_m"], "no intruder in the truth file"
+    assert min(summary["min_separation_m"].values()) >= summary["protected_radius_m"], summary
+    assert all(e["checked"] and e["verified"] for e in events if e["event"] == "upload")
+    last = truth[-1]["ownship"]
+    assert not last["armed"] and last["enu_m"][2] < 1.0  # landed (and disarmed) at the goal
+
+
+@pytest.mark.parametrize("flavor", FLAVORS)
+@pytest.mark.parametrize("encounter", ["parked", "crossing"])
+def test_companion_flies_to_the_goal_around_an_intruder(tmp_path, flavor, encounter):
+    """``ccrrt demo --autopilot <flavor>-sitl``: take off, go around the intruder, land at the
+    goal (800 m north), the true separation at least the protected radius throughout."""
+    _needs(flavor)
+    if encounter == "parked":
+        scenario = DemoScenario(_parked_traffic(tmp_path), (0.0, 700.0), flavor)
+    else:
+        scenario = "crossing"
+    summary, truth, events, _ = run_demo(
+        scenario, SPEEDUP, 1, CompanionConfig(), tmp_path, max_s=400.0,
+        autopilot=f"{flavor}-sitl",
+    )  # fmt: skip
+    _check_flight(summary, truth, events)
+    assert summary["replans"] >= (0 if encounter == "parked" else 1), summary
+    if encounter == "parked":
+        # The intruder was there before take-off: the first route already goes around it.
+        plans = [e for e in events if e["event"] == "plan"]
+        assert plans and plans[0]["obstacles"] >= 1
+
+
+def test_companion_starts_and_flies_through_30_percent_loss_each_way(tmp_path):
+    """A relay that drops 30 % of the messages each way between the companion and ArduCopter:
+    connected (autopilot, position, home) within 30 s, then the flight to the goal."""
+    _needs("ardupilot")
+    s = autopilots.start_ardupilot(tmp_path / "ardupilot", SPEEDUP)
+    relay = Relay(s.companion_url, loss=0.3, seed=3).start()
+    try:
+        from companion.guidance.runner import Companion
+
+        cfg = CompanionConfig()
+        cfg = replace(
+            cfg,
+            link=replace(cfg.link, connect=f"udpout:127.0.0.1:{relay.port}"),
+            loop=replace(
+                cfg.loop, fly=True, max_duration_s=400.0, event_log=str(tmp_path / "events.jsonl")
+            ),  # fmt: skip
+        )
+        companion = Companion(cfg, None, goal_offset_enu_m=(0.0, 500.0))
+        t0 = time.monotonic()
+        companion.connect()
+        connect_s = time.monotonic() - t0
+        stats = companion.run()  # connected already: run() goes on from there
+    finally:
+        relay.stop()
+        s.stop()
+    print(f"connected through 30 % loss in {connect_s:.1f} s; dropped {relay.dropped}")
+    assert connect_s < 30.0
+    assert stats.reached_goal and stats.unchecked_uploads == 0
+    assert relay.dropped["up"] > 20 and relay.dropped["down"] > 100
