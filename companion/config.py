@@ -161,17 +161,41 @@ class IntakeConfig:
 
 
 @dataclass
+class Manoeuvre:
+    """How much a kind of traffic may change its velocity, for predictions (planner/obstacles.py,
+    ``manoeuvre_variance``): an Ornstein-Uhlenbeck velocity deviation of stationary std
+    ``sigma_mps`` (m/s) and time constant ``tau_s`` (s) about the estimated velocity."""
+
+    sigma_mps: float = 4.0
+    tau_s: float = 10.0
+
+
+def _default_manoeuvres() -> dict[str, Manoeuvre]:
+    # Keys: "default", "mavlink" (MAVLink vehicles), or an ADSB_EMITTER_TYPE number as a string.
+    return {
+        "default": Manoeuvre(4.0, 10.0),
+        "14": Manoeuvre(3.0, 10.0),  # UAV
+        "7": Manoeuvre(6.0, 15.0),  # rotorcraft
+        "mavlink": Manoeuvre(2.0, 10.0),
+    }
+
+
+@dataclass
 class TrackingConfig:
     """Kalman tracking and track management (companion/tracking.py, track_manager.py)."""
 
     accel_psd_m2ps3: float = 0.5
     """Horizontal white-noise acceleration PSD q per axis (m^2/s^3)."""
     vert_accel_psd_m2ps3: float = 0.1
-    predict_accel_psd_m2ps3: float | None = None
-    """Horizontal q of predictions (obstacles for the planner); None: accel_psd_m2ps3. For
-    manoeuvres correlated over T seconds with per-axis mean-square acceleration s2, the white-noise
-    equivalent at horizon h <= T is q(h) = 3 s2 (h/4 - h^2/(15 T)): use h = report interval for
-    accel_psd_m2ps3 and h = planning horizon here."""
+    predict_accel_psd_m2ps3: float | None = 0.05
+    """Horizontal white-noise q of predictions (obstacles for the planner), beside the manoeuvre
+    model; None: accel_psd_m2ps3. For manoeuvres correlated over T seconds with per-axis
+    mean-square acceleration s2, the white-noise equivalent at horizon h <= T is
+    q(h) = 3 s2 (h/4 - h^2/(15 T))."""
+    manoeuvre: dict[str, Manoeuvre] = field(default_factory=_default_manoeuvres)
+    """Per kind of traffic ("default", "mavlink", an ADS-B emitter type): the velocity change
+    predictions allow for (a bounded-speed model: position uncertainty grows linearly, not as
+    t^3, beyond tau)."""
     accel_psd_by_emitter: dict[str, float] = field(default_factory=dict)
     """ADS-B emitter type (as a string) -> horizontal q, overriding accel_psd_m2ps3."""
     predict_accel_psd_by_emitter: dict[str, float] = field(default_factory=dict)
@@ -209,6 +233,12 @@ class PlanningConfig:
     a margin and small prediction updates do not make it fail at once (replan hysteresis)."""
     protected_radius_m: float = 50.0
     """Horizontal separation that counts as a loss of separation (the obstacles' radius r)."""
+    committed_horizon_s: float | None = 15.0
+    """T_c (vehicle s): the chance constraint holds with the full predicted covariance over the
+    next T_c seconds; beyond, routes are checked against the covariance capped at T_c
+    (planner/chance.py states the guarantee). It must cover what the vehicle flies before a new
+    check can change its route: the monitor period and report interval (about 1 s), the replan
+    latency (under 1 s), and the braking to a hold (about 4 s at 10 m/s). None: no cap."""
     cruise_speed_mps: float = 10.0
     alt_rel_m: float = 30.0
     """Route altitude relative to home (m)."""
@@ -294,8 +324,9 @@ class LoopConfig:
     hold_check_s: float = 30.0
     """How long a hold point must stay clear of every risk domain (vehicle seconds)."""
     settle_s: float = 5.0
-    """On the ground, wait this long (vehicle s) after asking for the traffic streams before the
-    first plan, so that it sees the traffic that is there (ADS-B reports come at about 1 Hz)."""
+    """On the ground, wait this long (vehicle s) after the traffic intake starts listening
+    before the first plan, so that it sees the traffic that is there (ADS-B reports come at
+    about 1 Hz)."""
     retry_pause_s: float = 1.0
     """First pause (vehicle s) before retrying a refused or failed step (upload, arming, mode);
     it doubles with each further failure, up to 16 s."""
@@ -394,6 +425,9 @@ def validate(cfg: CompanionConfig, where: str = "config") -> None:
     }
     if tracking.predict_accel_psd_m2ps3 is not None:
         non_negative["tracking.predict_accel_psd_m2ps3"] = tracking.predict_accel_psd_m2ps3
+    for kind, m in tracking.manoeuvre.items():
+        non_negative[f"tracking.manoeuvre.{kind}.sigma_mps"] = m.sigma_mps
+        non_negative[f"tracking.manoeuvre.{kind}.tau_s"] = m.tau_s
     for table in ("accel_psd_by_emitter", "predict_accel_psd_by_emitter"):
         for k, v in getattr(tracking, table).items():
             non_negative[f"tracking.{table}.{k}"] = v
@@ -438,12 +472,13 @@ def _validate_loop_sections(cfg: CompanionConfig, where: str) -> None:
         "loop.report_check_interval_s": loop.report_check_interval_s,
         "loop.hold_check_s": loop.hold_check_s,
     }
-    positive["loop.settle_s"] = loop.settle_s + 1e-9 if loop.settle_s == 0 else loop.settle_s
     positive["loop.retry_pause_s"] = loop.retry_pause_s
     positive["loop.takeoff_timeout_s"] = loop.takeoff_timeout_s
     positive["loop.connect_timeout_s"] = loop.connect_timeout_s
     if planning.work_rate_hz is not None:
         positive["planning.work_rate_hz"] = planning.work_rate_hz
+    if planning.committed_horizon_s is not None:
+        positive["planning.committed_horizon_s"] = planning.committed_horizon_s
     for i, wait in enumerate(loop.wait_options_s):
         positive[f"loop.wait_options_s[{i}]"] = wait
     for name, value in positive.items():
@@ -471,6 +506,7 @@ def _validate_loop_sections(cfg: CompanionConfig, where: str) -> None:
     for name, value in (
         ("planning.refine_s", planning.refine_s),
         ("planning.shortcut_budget_s", planning.shortcut_budget_s),
+        ("loop.settle_s", loop.settle_s),
     ):
         if not value >= 0:
             raise ConfigError(f"{where}: {name} must be >= 0, got {value}")

@@ -74,6 +74,9 @@ def _config(args: argparse.Namespace) -> PlannerConfig:
 
 
 def _run_plan(scenario: Scenario, args: argparse.Namespace) -> PlanResult:
+    from planner.warmup import warm_up
+
+    warm_up()  # compile (or load) every kernel now: the budget is for planning, not compiling
     cfg = _config(args)
     if args.model == "double":
         from planner.kinodynamic import DoubleIntegrator, plan_kinodynamic

@@ -29,13 +29,13 @@ from numba import njit
 _NEWTON_ITERS = 60
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _inv2(s11: float, s12: float, s22: float) -> tuple[float, float, float]:
     det = s11 * s22 - s12 * s12
     return s22 / det, -s12 / det, s11 / det
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def point_ellipse_distance(
     px: float, py: float, mx: float, my: float, s11: float, s12: float, s22: float
 ) -> float:
@@ -83,7 +83,7 @@ def point_ellipse_distance(
     return math.hypot(z1 - y1, z2 - y2)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def segment_hits(
     ax: float,
     ay: float,

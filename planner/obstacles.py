@@ -10,7 +10,7 @@ Delta / B when it is left as None).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -82,17 +82,39 @@ class GaussianObstacle:
         )
 
 
+def manoeuvre_variance(dt: np.ndarray, sigma_mps: float, tau_s: float) -> np.ndarray:
+    """Position variance (m^2, per axis) after ``dt`` s of a velocity deviation that is an
+    Ornstein-Uhlenbeck process of stationary std ``sigma_mps`` and time constant ``tau_s``
+    (the integrated OU, or Singer-type velocity, model), starting from 0:
+    2 sigma^2 tau^2 (dt/tau - 1 + exp(-dt/tau)). It grows as sigma^2 dt^2 for dt << tau (a
+    velocity error) and only as 2 sigma^2 tau dt beyond (a random walk): the speed of an
+    aircraft is bounded, so its position uncertainty does not grow as the t^3 of white
+    acceleration. Convex and increasing in dt."""
+    if sigma_mps <= 0.0 or tau_s <= 0.0:
+        return np.zeros_like(dt)
+    x = dt / tau_s
+    return 2.0 * sigma_mps**2 * tau_s**2 * (x - 1.0 + np.exp(-x))
+
+
 @dataclass(frozen=True)
 class ConstantVelocityObstacle:
-    """A moving obstacle predicted by a constant-velocity model with white-noise acceleration.
+    """A moving obstacle predicted from a constant-velocity estimate with process noise.
 
     ``state`` is [E, N, vE, vN] (m, m/s) with covariance ``state_cov`` (4x4), valid at planner time
-    ``t0_s`` (it may be negative: the last measurement came before the plan started).
-    ``accel_psd`` is the white-noise acceleration power spectral density q (m^2/s^3) per axis.
-    Prediction to time t uses the exact discretisation for dt = t - t0_s:
-    F = [[I, dt I], [0, I]], Q = q [[dt^3/3 I, dt^2/2 I], [dt^2/2 I, dt I]],
-    mean(t) = F x, cov(t) = F P F^T + Q, of which the position block is the obstacle's Gaussian.
-    For times before t0_s the state at t0_s is used (no back-prediction).
+    ``t0_s`` (it may be negative: the last measurement came before the plan started). For
+    dt = t - t0_s the mean is F x with F = [[I, dt I], [0, I]], and the position covariance is
+    the position block of F P F^T plus, per axis:
+
+    * ``accel_psd`` q (m^2/s^3): white-noise acceleration, q dt^3 / 3 (the exact discretisation);
+    * ``manoeuvre_sigma_mps`` and ``manoeuvre_tau_s``: a velocity deviation that is an
+      Ornstein-Uhlenbeck process (``manoeuvre_variance``), the bounded-speed model.
+
+    ``cov_cap_s`` (planner time, or None): beyond it the covariance stays at its value there
+    (the means go on moving). The companion checks routes with the full covariance over the
+    horizon it commits to, and caps it there (planner/chance.py states the guarantee).
+    For times before t0_s the state at t0_s is used (no back-prediction). n^T Sigma(t) n is
+    convex in t up to the cap and constant after it, which the step bound of ``planner.risk``
+    relies on.
     """
 
     state: np.ndarray
@@ -102,6 +124,9 @@ class ConstantVelocityObstacle:
     radius: float = 0.0
     alpha: float | None = None
     name: str = ""
+    manoeuvre_sigma_mps: float = 0.0
+    manoeuvre_tau_s: float = 0.0
+    cov_cap_s: float | None = None
     _p: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -119,6 +144,12 @@ class ConstantVelocityObstacle:
             raise ValueError(f"obstacle {self.name!r}: t0_s must be finite")
         if not np.isfinite(self.accel_psd) or self.accel_psd < 0.0:
             raise ValueError(f"obstacle {self.name!r}: accel_psd must be finite and >= 0")
+        for label in ("manoeuvre_sigma_mps", "manoeuvre_tau_s"):
+            value = getattr(self, label)
+            if not np.isfinite(value) or value < 0.0:
+                raise ValueError(f"obstacle {self.name!r}: {label} must be finite and >= 0")
+        if self.cov_cap_s is not None and not np.isfinite(self.cov_cap_s):
+            raise ValueError(f"obstacle {self.name!r}: cov_cap_s must be finite or None")
         _check_common(self.name, float(self.radius), self.alpha)
         # Position/velocity blocks of P, kept as 2x2 arrays for the closed-form prediction.
         object.__setattr__(self, "_p", (cov[:2, :2], cov[:2, 2:], cov[2:, 2:]))
@@ -132,11 +163,19 @@ class ConstantVelocityObstacle:
         t = np.atleast_1d(np.asarray(times_s, dtype=float))
         dt = np.maximum(t - self.t0_s, 0.0)
         means = self.state[:2] + dt[:, None] * self.state[2:]
+        if self.cov_cap_s is not None:
+            dt = np.maximum(np.minimum(t, self.cov_cap_s) - self.t0_s, 0.0)
         ppp, ppv, pvv = self._p
-        q = self.accel_psd
         d = dt[:, None, None]
-        covs = ppp + d * (ppv + ppv.T) + d**2 * pvv + (q * d**3 / 3.0) * np.eye(2)
+        noise = self.accel_psd * dt**3 / 3.0
+        noise = noise + manoeuvre_variance(dt, self.manoeuvre_sigma_mps, self.manoeuvre_tau_s)
+        covs = ppp + d * (ppv + ppv.T) + d**2 * pvv + noise[:, None, None] * np.eye(2)
         return means, 0.5 * (covs + np.transpose(covs, (0, 2, 1)))
+
+    def shifted(self, shift_s: float) -> ConstantVelocityObstacle:
+        """The same obstacle on a planner clock that starts ``shift_s`` s later."""
+        cap = None if self.cov_cap_s is None else self.cov_cap_s - shift_s
+        return replace(self, t0_s=self.t0_s - shift_s, cov_cap_s=cap)
 
 
 Obstacle = GaussianObstacle | ConstantVelocityObstacle

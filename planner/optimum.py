@@ -59,7 +59,7 @@ class Optimum:
     sides: int
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _segments_clear(
     a: np.ndarray, b: np.ndarray, means: np.ndarray, shapes: np.ndarray, radii: np.ndarray
 ) -> np.ndarray:

@@ -32,7 +32,7 @@ from planner.obstacles import Obstacle
 from planner.scenario import Scenario
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def edge_free_arrays(
     ax: float,
     ay: float,
@@ -102,7 +102,7 @@ def edge_free_arrays(
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def clearance_penalty(
     ax: float,
     ay: float,

@@ -36,20 +36,20 @@ F_CELL, F_BEST = range(2)
 MAX_CELLS = 1 << 18
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def seed_rng(seed: int) -> None:
     """Seed numba's generator (separate from numpy's) so a run is reproducible."""
     np.random.seed(seed)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _cell_xy(x, y, lo, hc, ncx, ncy):
     cx = min(max(int((x - lo[0]) / hc), 0), ncx - 1)
     cy = min(max(int((y - lo[1]) / hc), 0), ncy - 1)
     return cx, cy
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _rebuild_grid(pos, ints, flt, lo, hi, head, nxt, hc):
     w = hi[0] - lo[0]
     h = hi[1] - lo[1]
@@ -68,7 +68,7 @@ def _rebuild_grid(pos, ints, flt, lo, hi, head, nxt, hc):
     flt[F_CELL] = hc
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _nearest(x, y, pos, ints, flt, lo, head, nxt):
     hc = flt[F_CELL]
     ncx = ints[I_NCX]
@@ -104,7 +104,7 @@ def _nearest(x, y, pos, ints, flt, lo, head, nxt):
     return best
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _near(x, y, rad, pos, ints, flt, lo, head, nxt, out):
     hc = flt[F_CELL]
     ncx = ints[I_NCX]
@@ -124,7 +124,7 @@ def _near(x, y, rad, pos, ints, flt, lo, head, nxt, out):
     return k
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def goal_entry(ax, ay, bx, by, gx, gy, rad):
     """Fraction s in [0, 1] of the first point of segment a-b inside the goal disk, or -1."""
     dx = bx - ax
@@ -145,7 +145,7 @@ def goal_entry(ax, ay, bx, by, gx, gy, rad):
     return s if s <= 1.0 else -1.0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _edge_cost(ax, ay, bx, by, ta, speed, st_cen, st_shp, mv_cen, mv_shp, dt, pen_w, pen_s):
     length = math.hypot(bx - ax, by - ay)
     tb = ta + length / speed
@@ -154,14 +154,14 @@ def _edge_cost(ax, ay, bx, by, ta, speed, st_cen, st_shp, mv_cen, mv_shp, dt, pe
     )
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _link(child, parent_id, parent, child_head, sib_next):
     parent[child] = parent_id
     sib_next[child] = child_head[parent_id]
     child_head[parent_id] = child
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _unlink(child, parent, child_head, sib_next):
     p = parent[child]
     if child_head[p] == child:
@@ -173,7 +173,7 @@ def _unlink(child, parent, child_head, sib_next):
     sib_next[i] = sib_next[child]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def best_goal_cost(pos, parent, cost, goals, n_goals, goal, goal_radius, speed):
     """(node, cost to the goal region) of the cheapest goal node, cut where its edge enters."""
     best = -1
@@ -194,7 +194,7 @@ def best_goal_cost(pos, parent, cost, goals, n_goals, goal, goal_radius, speed):
     return best, best_c
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _reparent(
     node,
     new_parent,
@@ -288,7 +288,7 @@ def _reparent(
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _sample(lo, hi, start, goal, goal_radius, goal_bias, informed, c_best_len, out):
     if c_best_len < np.inf and informed:
         # Informed sampling (Gammell et al. 2014): uniform in the ellipse of points y with
@@ -322,7 +322,7 @@ def _sample(lo, hi, start, goal, goal_radius, goal_bias, informed, c_best_len, o
     out[1] = lo[1] + (hi[1] - lo[1]) * np.random.random()
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _near_gamma(gamma, lo, hi, start, goal, goal_radius, informed, c_best_len):
     """gamma scaled to the measure of the set still sampled: the informed ellipse once a solution
     exists (as in Informed RRT*, Gammell et al. 2014), since mu(X_free) enters gamma as its root."""
@@ -335,7 +335,7 @@ def _near_gamma(gamma, lo, hi, start, goal, goal_radius, informed, c_best_len):
     return gamma * math.sqrt(min(area_ell, area_box) / area_box)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def run_iterations(
     n_iter,
     stop_on_first,

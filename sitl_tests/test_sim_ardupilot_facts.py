@@ -118,7 +118,7 @@ def test_protocol_errors(start_sim, client_factory):
     # COUNT 0 clears, "Flight plan received"
     assert c.upload([]) == 0
     assert _saw_text(c, "Flight plan received")
-    assert len(c.download()) == 1
+    assert len(c.download()) == 0  # nothing left, not even home (real ArduCopter, measured)
     for count in (700, 1000, 65535):
         c.mav.mission_count_send(1, 1, count, 0)
         assert c.recv("MISSION_ACK", 2.0).type == 4  # NO_SPACE

@@ -340,6 +340,7 @@ def _fly_real(flavor, traffic, truth_path, speedup, seed, cfg, workdir, goal):
         cfg = replace(cfg, link=replace(cfg.link, connect=sitl.companion_url))
         companion = Companion(cfg, None, goal_offset_enu_m=goal)
         stats = companion.run()
+        time.sleep(2.0)  # the truth file sees the autopilot disarm after its landing
     finally:
         if injector is not None:
             injector.stop()

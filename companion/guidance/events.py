@@ -46,6 +46,9 @@ def obstacle_records(obstacles: list) -> list[dict]:
             "state_cov": o.state_cov,
             "t0_s": o.t0_s,
             "accel_psd": o.accel_psd,
+            "manoeuvre_sigma_mps": o.manoeuvre_sigma_mps,
+            "manoeuvre_tau_s": o.manoeuvre_tau_s,
+            "cov_cap_s": o.cov_cap_s,
             "radius": o.radius,
         }
         for o in obstacles

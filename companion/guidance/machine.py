@@ -108,7 +108,7 @@ class Context:
     home_lla: tuple[float, float, float]
     goal_enu_m: np.ndarray
     fly: bool
-    streams_requested_s: float  # vehicle time the traffic streams were asked for
+    streams_requested_s: float  # vehicle time the traffic intake started listening
 
 
 # ---------------------------------------------------------------------------- observations

@@ -143,7 +143,6 @@ class Companion:
         else:
             self.missions = MissionClient(self.link, timeouts)
         log.info("autopilot sysid %d compid %d (%s)", ap.sysid, ap.compid, ap.flavor)
-        streams_requested_s = self.clock.now_s()
         home = self._wait_home(start + timeout)
         lat, lon, alt = home
         self.frame = EnuFrame(lat, lon, alt)
@@ -153,6 +152,7 @@ class Companion:
         self.link.subscribe(
             ["ADSB_VEHICLE", "UTM_GLOBAL_POSITION", "GLOBAL_POSITION_INT"], self._on_traffic
         )
+        listening_s = self.clock.now_s()  # the settling time counts from here
         if self.goal_offset_enu_m is not None:
             east, north = self.goal_offset_enu_m
             glat, glon, _ = self.frame.to_lla(np.array([east, north, 0.0]))
@@ -163,7 +163,7 @@ class Companion:
         goal_enu = self.frame.to_enu(glat, glon, alt)[:2]
         autopilot = AUTOPILOTS.get(ap.flavor, AUTOPILOTS["ardupilot"])
         self.ctx = Context(
-            self.cfg, autopilot, self.frame, home, goal_enu, self.cfg.loop.fly, streams_requested_s
+            self.cfg, autopilot, self.frame, home, goal_enu, self.cfg.loop.fly, listening_s
         )
         self.events.record(
             "connected", flavor=ap.flavor, home=list(home), goal=list(self.goal_lla),
@@ -233,7 +233,9 @@ class Companion:
         p = self.cfg.planning
         dist = float(np.hypot(*(self.ctx.goal_enu_m - pos[:2])))
         horizon = 3.0 * dist / p.cruise_speed_mps + 60.0
-        picture = self.manager.picture(now, horizon, (0.0, p.alt_rel_m), p.protected_radius_m)
+        picture = self.manager.picture(
+            now, horizon, (0.0, p.alt_rel_m), p.protected_radius_m, p.committed_horizon_s
+        )
         with self._report_lock:
             report, self._report_mono = self._report_mono, None
         view = VehicleView(

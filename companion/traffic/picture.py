@@ -7,7 +7,7 @@ check reads them. Frames and units: ENU metres around home, m/s, seconds on the 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -33,7 +33,7 @@ class TrafficPicture:
         shift = epoch_s - self.t_s
         if shift == 0.0:
             return list(self.obstacles)
-        return [replace(o, t0_s=o.t0_s - shift) for o in self.obstacles]
+        return [o.shifted(shift) for o in self.obstacles]
 
     def predicted_means(self, track_id: str, times_s: np.ndarray) -> np.ndarray | None:
         """Mean positions (T, 2) of one track at vehicle times, None if it is no obstacle."""

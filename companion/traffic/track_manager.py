@@ -123,9 +123,12 @@ class TrackManager:
             self.counters.evicted += 1
         cfg = self.config
         q, q_pred = cfg.accel_psd_m2ps3, cfg.predict_accel_psd_m2ps3
+        kind = "mavlink" if meas.source == "mavlink" else "default"
         if meas.emitter_type is not None:
             q = cfg.accel_psd_by_emitter.get(str(meas.emitter_type), q)
             q_pred = cfg.predict_accel_psd_by_emitter.get(str(meas.emitter_type), q_pred)
+            kind = str(meas.emitter_type) if str(meas.emitter_type) in cfg.manoeuvre else kind
+        manoeuvre = cfg.manoeuvre.get(kind, cfg.manoeuvre.get("default"))
         self._tracks[meas.track_id] = Track(
             meas,
             accel_psd_m2ps3=q,
@@ -134,6 +137,8 @@ class TrackManager:
             init_vspeed_sigma_mps=cfg.init_vspeed_sigma_mps,
             unknown_alt_sigma_m=cfg.unknown_alt_sigma_m,
             predict_accel_psd_m2ps3=q_pred,
+            manoeuvre_sigma_mps=manoeuvre.sigma_mps if manoeuvre else 0.0,
+            manoeuvre_tau_s=manoeuvre.tau_s if manoeuvre else 0.0,
         )
         self._range_m[meas.track_id] = rng
         if count_created:
@@ -232,10 +237,12 @@ class TrackManager:
         radius_m: float = 0.0,
         alpha: float | None = None,
         n_times: int = 21,
+        cov_cap_s: float | None = None,
     ) -> tuple[list[ConstantVelocityObstacle], list[str]]:
         """Obstacles for a plan starting at vehicle time ``plan_t0_s`` over ``horizon_s``, and
         the ids set aside by the altitude rule. ``band_up_m`` is the ownship's altitude band (ENU
-        up, m) over the plan; None uses the ownship's current altitude (no rule if unknown)."""
+        up, m) over the plan; None uses the ownship's current altitude (no rule if unknown).
+        ``cov_cap_s``: planner time after which the covariances stop growing (None: never)."""
         with self._lock:
             if band_up_m is None and self._ownship_up_m is not None:
                 band_up_m = (self._ownship_up_m, self._ownship_up_m)
@@ -249,7 +256,7 @@ class TrackManager:
                 ):
                     set_aside.append(tr.track_id)
                 else:
-                    kept.append(tr.to_obstacle(plan_t0_s, radius_m, alpha))
+                    kept.append(tr.to_obstacle(plan_t0_s, radius_m, alpha, cov_cap_s))
             return kept, set_aside
 
     def picture(
@@ -258,9 +265,13 @@ class TrackManager:
         horizon_s: float,
         band_up_m: tuple[float, float] | None = None,
         radius_m: float = 0.0,
+        committed_s: float | None = None,
     ) -> TrafficPicture:
         """The traffic picture at vehicle time ``t_s`` (``obstacles`` over ``horizon_s``), taken
-        under the lock: copies, one consistent set."""
+        under the lock: copies, one consistent set. ``committed_s``: the covariances stop
+        growing that many seconds after ``t_s`` (planner/chance.py)."""
         with self._lock:
-            obstacles, set_aside = self.obstacles(t_s, horizon_s, band_up_m, radius_m)
+            obstacles, set_aside = self.obstacles(
+                t_s, horizon_s, band_up_m, radius_m, cov_cap_s=committed_s
+            )
             return TrafficPicture(t_s, tuple(obstacles), frozenset(self._tracks), tuple(set_aside))

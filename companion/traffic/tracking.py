@@ -68,7 +68,7 @@ def cv_process_noise(
     return process_noise(dt_s, process_noise_blocks(accel_psd_m2ps3, vert_accel_psd_m2ps3))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def process_noise(dt_s: float, blocks: np.ndarray) -> np.ndarray:
     """Q(dt) from the ``process_noise_blocks`` of a pair of PSDs (built once per track).
 
@@ -76,7 +76,7 @@ def process_noise(dt_s: float, blocks: np.ndarray) -> np.ndarray:
     return (dt_s**3 / 3.0) * blocks[0] + (dt_s**2 / 2.0) * blocks[1] + dt_s * blocks[2]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _symmetrize(p: np.ndarray) -> None:
     """p <- (p + p^T) / 2 in place (rounding in the update leaves it slightly asymmetric)."""
     n = p.shape[0]
@@ -87,7 +87,7 @@ def _symmetrize(p: np.ndarray) -> None:
             p[j, i] = m
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _small_inv(a: np.ndarray) -> np.ndarray:
     """Inverse of the (at most 6x6) innovation covariance, as ``KalmanFilter.inv``.
 
@@ -123,6 +123,8 @@ class Track:
         init_vspeed_sigma_mps: float = 5.0,
         unknown_alt_sigma_m: float = 10000.0,
         predict_accel_psd_m2ps3: float | None = None,
+        manoeuvre_sigma_mps: float = 0.0,
+        manoeuvre_tau_s: float = 0.0,
     ) -> None:
         self.track_id = first.track_id
         self.source = first.source
@@ -133,6 +135,8 @@ class Track:
         self.predict_accel_psd_m2ps3 = float(
             accel_psd_m2ps3 if predict_accel_psd_m2ps3 is None else predict_accel_psd_m2ps3
         )
+        self.manoeuvre_sigma_mps = float(manoeuvre_sigma_mps)
+        self.manoeuvre_tau_s = float(manoeuvre_tau_s)
         self._q_filter = process_noise_blocks(self.accel_psd_m2ps3, self.vert_accel_psd_m2ps3)
         self._q_predict = process_noise_blocks(
             self.predict_accel_psd_m2ps3, self.vert_accel_psd_m2ps3
@@ -226,9 +230,14 @@ class Track:
         )
 
     def to_obstacle(
-        self, plan_t0_s: float, radius_m: float = 0.0, alpha: float | None = None
+        self,
+        plan_t0_s: float,
+        radius_m: float = 0.0,
+        alpha: float | None = None,
+        cov_cap_s: float | None = None,
     ) -> ConstantVelocityObstacle:
-        """The planner's moving Gaussian obstacle; planner time 0 is vehicle time ``plan_t0_s``."""
+        """The planner's moving Gaussian obstacle; planner time 0 is vehicle time ``plan_t0_s``;
+        its covariance stops growing at planner time ``cov_cap_s`` (None: never)."""
         return ConstantVelocityObstacle(
             state=self.kf.x[HORIZONTAL],
             state_cov=self.kf.P[np.ix_(HORIZONTAL, HORIZONTAL)],
@@ -237,10 +246,13 @@ class Track:
             radius=radius_m,
             alpha=alpha,
             name=self.track_id,
+            manoeuvre_sigma_mps=self.manoeuvre_sigma_mps,
+            manoeuvre_tau_s=self.manoeuvre_tau_s,
+            cov_cap_s=cov_cap_s,
         )
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _measurement_model_kernel(
     pos: np.ndarray, pos_cov: np.ndarray, vel: np.ndarray, vel_cov: np.ndarray, has_vel: bool
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
