@@ -192,7 +192,7 @@ def main() -> int:
             rows.append(fig)
             print(json.dumps(fig), flush=True)
     print()
-    print("| start | executor | warm-up s | longest gap ms | p99 gap ms | plans | ADS-B accepted/s |")
+    print("| start | executor | warm-up s | longest gap ms | p99 gap ms | plans | ADS-B in/s |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['start']} | {r['executor']} | {r['warm_up_s']} | {r['max_gap_ms']:.1f} | "
