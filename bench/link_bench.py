@@ -16,7 +16,8 @@ does, and records when each message was handled. Measured, for each plan executo
 Printed per run: the longest gap between two consecutive messages handled by the link (and the
 99th percentile) while ``--rate`` messages/s arrive (nominal gap 1/rate), and then the intake
 throughput while planning goes on: ``--flood`` ADS-B messages/s sent, the number accepted per
-second. Targets: longest gap at most 50 ms; at least 5 000 ADS-B messages/s accepted.
+second (as many aircraft as give each a report every 0.2 s, so none is rate-limited).
+Targets: longest gap at most 50 ms; at least 5 000 ADS-B messages/s accepted.
 Each figure comes from a run of its own (a subprocess), on the wall clock.
 """
 
@@ -39,11 +40,13 @@ from pathlib import Path
 import numpy as np
 
 HOME = (-35.363261, 149.165230, 584.0)
-N_AIRCRAFT = 200
+FLOOD_SPACING_S = 0.2  # each aircraft reported every 0.2 s in the flood (5 Hz, realistic)
 
 
 def sender(port: int, seconds: float, rate: float) -> None:
-    """The autopilot side: sends for ``seconds`` at ``rate`` messages/s in all."""
+    """The autopilot side: sends for ``seconds`` at ``rate`` ADS-B messages/s in all, from as
+    many aircraft as it takes to report each every FLOOD_SPACING_S (never rate-limited)."""
+    n_aircraft = max(200, int(rate * FLOOD_SPACING_S))
     from pymavlink import mavutil
 
     conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
@@ -51,7 +54,7 @@ def sender(port: int, seconds: float, rate: float) -> None:
     mav = conn.mav
     rng = np.random.default_rng(0)
     lat0, lon0 = HOME[0] * 1e7, HOME[1] * 1e7
-    offs = rng.uniform(-5e4, 5e4, (N_AIRCRAFT, 2))
+    offs = rng.uniform(-5e4, 5e4, (n_aircraft, 2))
     t0 = time.monotonic()
     n = 0
     next_hb = next_pos = 0.0
@@ -69,8 +72,8 @@ def sender(port: int, seconds: float, rate: float) -> None:
                                          30000, 0, 0, 0, 0)  # fmt: skip
         due = int(now * rate)
         while n < due:
-            i = n % N_AIRCRAFT
-            k = n // N_AIRCRAFT
+            i = n % n_aircraft
+            k = n // n_aircraft
             mav.adsb_vehicle_send(0x200000 + i, int(lat0 + offs[i, 0] + 30 * k),
                                   int(lon0 + offs[i, 1]), 1, 614000, 9000, 1500, 0, b"BENCH",
                                   14, 0, 0x1BF, 1200)  # fmt: skip
@@ -107,7 +110,7 @@ def companion_side(executor: str, seconds: float, rate: float, flood: float) -> 
     cfg = CompanionConfig()
     cfg.link.connect = "udpin:127.0.0.1:0"
     cfg.intake.reference = ",".join(map(str, HOME))
-    cfg.tracking.max_tracks = 1000
+    cfg.tracking.max_tracks = int(flood * FLOOD_SPACING_S) + 500
     link = MavLink(cfg.link).open()
     handled: list[float] = []
     link.subscribe(None, lambda _m: handled.append(time.perf_counter()))
