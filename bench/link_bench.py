@@ -89,8 +89,14 @@ def crossing_problem(n: int = 20):
     return [
         ConstantVelocityObstacle(
             np.array([rng.uniform(500, 1500), rng.uniform(100, 1500), -15.0, rng.normal(0, 1)]),
-            np.eye(4) * 25.0, -0.5, 0.05, radius=50.0, name=f"x{k}",
-            manoeuvre_sigma_mps=3.0, manoeuvre_tau_s=10.0, cov_cap_s=15.0,
+            np.eye(4) * 25.0,
+            -0.5,
+            0.05,
+            radius=50.0,
+            name=f"x{k}",
+            manoeuvre_sigma_mps=3.0,
+            manoeuvre_tau_s=10.0,
+            cov_cap_s=15.0,
         )  # fmt: skip
         for k in range(n)
     ]

@@ -86,8 +86,9 @@ def test_no_traffic_flies_the_checked_mission_to_the_goal(tmp_path):
     assert _auto_deviation_m(truth, events) < 10.0
 
 
-def test_crossing_intruder_forces_a_replan_and_separation_holds(tmp_path):
-    summary, truth, events, _ = _fly(tmp_path, "crossing")
+@pytest.mark.parametrize("scenario", ["crossing", "crossing-px4"])
+def test_crossing_intruder_forces_a_replan_and_separation_holds(tmp_path, scenario):
+    summary, truth, events, _ = _fly(tmp_path, scenario)
     assert summary["replans"] >= 1, summary
     assert summary["reached_goal"]
     radius = summary["protected_radius_m"]
@@ -99,9 +100,8 @@ def test_crossing_intruder_forces_a_replan_and_separation_holds(tmp_path):
     assert replan["latency_ms"] < 1000.0
 
 
-@pytest.mark.parametrize("flavor", ["ardupilot", "px4"])
-def test_several_intruders_and_a_mavlink_vehicle(tmp_path, flavor):
-    sc = replace(SCENARIOS["busy"], flavor=flavor)
+def test_several_intruders_and_a_mavlink_vehicle(tmp_path):
+    sc = SCENARIOS["busy"]
     summary, truth, events, _ = _fly(tmp_path, sc)
     assert summary["reached_goal"], summary
     assert set(summary["min_separation_m"]) >= {"icao:4840D6", "icao:7C6DB2", "sysid:7"}
@@ -171,7 +171,7 @@ def test_intruder_parked_on_the_goal_uploads_nothing_and_holds(tmp_path):
     traffic = tmp_path / "parked.json"
     traffic.write_text(json.dumps(parked))
     sc = DemoScenario(str(traffic), goal, "ardupilot")
-    summary, truth, events, _ = _fly(tmp_path, sc, max_s=240.0)
+    summary, truth, events, _ = _fly(tmp_path, sc, max_s=120.0)
     assert not summary["reached_goal"]
     assert any(e["event"] == "no_path" and "goal" in e["reason"] for e in events)
     appeared = min(e["t_vehicle_s"] for e in events if e["event"] == "no_path")

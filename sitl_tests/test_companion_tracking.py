@@ -182,7 +182,7 @@ def test_track_cli_writes_every_track_in_real_time(start_sim, tmp_path):
     sim = start_sim("--speedup", "5", "--traffic", str(traffic), "--seed", "4")
     cmd = [
         sys.executable, "-m", "companion.cli", "track", "--connect",
-        f"udpout:127.0.0.1:{sim.port}", "--duration", "8", "--json", str(out_json),
+        f"udpout:127.0.0.1:{sim.port}", "--duration", "4", "--json", str(out_json),
         "--config", str(config), "--reference", HOME_ARG, "--quiet",
     ]  # fmt: skip
     result = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)

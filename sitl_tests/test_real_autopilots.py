@@ -34,6 +34,7 @@ from sitl_tests.sim import autopilots
 
 SPEEDUP = 5.0
 FLAVORS = ["ardupilot", "px4"]
+pytestmark = pytest.mark.xdist_group("real")  # one autopilot at a time (PX4's fixed ports)
 
 
 def _needs(flavor: str) -> None:

@@ -75,7 +75,7 @@ def test_count_zero_clears_and_too_many_items_is_no_space(start_sim, client_fact
     c.connect()
     assert c.upload(waypoint_items(HOME, 5)) == 0
     assert c.upload([]) == 0
-    assert len(c.download()) == (1 if flavor == "ardupilot" else 0)
+    assert len(c.download()) == 0  # ArduCopter too: nothing left, home included (measured)
     c.mav.mission_count_send(1, 1, 61, 0)
     ack = c.recv("MISSION_ACK", 2.0)
     assert ack.type == 4  # NO_SPACE

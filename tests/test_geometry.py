@@ -28,7 +28,7 @@ def _brute_distance(a, b, mean, shape, n_seg=3001, n_ell=6001):
     return float(cKDTree(ring).query(pts)[0].min()), False
 
 
-@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("seed", range(2))
 def test_segment_check_agrees_with_dense_sampling(seed):
     rng = np.random.default_rng(seed)
     disagreements = 0

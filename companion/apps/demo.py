@@ -12,11 +12,9 @@ import argparse
 import importlib.resources
 import json
 import logging
-import os
 import selectors
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -24,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.apps.demo_plot import plot_demo
 from companion.config import CompanionConfig, ConfigError, load_config
 from companion.guidance.machine import Stats
 from companion.guidance.runner import Companion
@@ -162,79 +161,6 @@ def summarize(
     }
 
 
-def plot_demo(
-    path: Path,
-    truth: list[dict],
-    events: list[dict],
-    goal_enu: np.ndarray,
-    radius: float,
-    title: str,
-    show: bool = False,
-) -> None:
-    """Flown track, intruders' tracks, every uploaded route, goal, closest approaches; with
-    ``show`` (and a display) also in a window."""
-    import matplotlib
-
-    if not os.environ.get("DISPLAY"):
-        matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7.5, 7.5), dpi=120)
-    own = np.array([r["ownship"]["enu_m"][:2] for r in truth])
-    armed = np.array([bool(r["ownship"].get("armed")) for r in truth])
-    truth = [r for r, a in zip(truth, armed, strict=True) if a] or truth  # while flying
-    own = np.array([r["ownship"]["enu_m"][:2] for r in truth])
-    ids = sorted({tid for r in truth for tid in r["intruders"]})
-    colors = plt.cm.tab10(np.linspace(0, 1, 10))
-    for i, tid in enumerate(ids):
-        pts = np.array(
-            [
-                (r["intruders"][tid]["enu_m"][:2], own[k])
-                for k, r in enumerate(truth)
-                if tid in r["intruders"]
-            ]
-        )
-        c = colors[(i + 1) % 10]
-        ax.plot(pts[:, 0, 0], pts[:, 0, 1], "-", color=c, lw=1.2, label=f"intruder {tid}")
-        d = np.hypot(*(pts[:, 0] - pts[:, 1]).T)
-        j = int(np.argmin(d))
-        ax.add_patch(plt.Circle(pts[j, 0], radius, color=c, fill=False, ls="--", lw=0.8))
-        ax.plot([pts[j, 0, 0], pts[j, 1, 0]], [pts[j, 0, 1], pts[j, 1, 1]], ":", color=c)
-        ax.annotate(f"{d[j]:.0f} m", pts[j, 0], fontsize=8, color=c)
-    routes = [e for e in events if e["event"] == "upload"]
-    for k, e in enumerate(routes):
-        p = np.asarray(e["path_enu_m"])
-        ax.plot(
-            p[:, 0],
-            p[:, 1],
-            "--",
-            color="gray",
-            lw=1.0,
-            alpha=0.8,
-            label="uploaded routes" if k == 0 else None,
-        )
-    ax.plot(own[:, 0], own[:, 1], "-", color="black", lw=2.0, label="flown (truth)")
-    ax.plot(0, 0, "o", color="black", label="home")
-    ax.add_patch(plt.Circle(goal_enu, 5.0, color="tab:green", alpha=0.5))
-    ax.plot(*goal_enu, "*", color="tab:green", ms=14, label="goal")
-    routes_pts = [np.asarray(e["path_enu_m"]) for e in routes] + [own, goal_enu[None, :]]
-    allp = np.vstack(routes_pts)
-    lo, hi = allp.min(axis=0) - 300.0, allp.max(axis=0) + 300.0
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_aspect("equal")
-    ax.set_xlabel("east (m)")
-    ax.set_ylabel("north (m)")
-    ax.set_title(title)
-    ax.grid(True, lw=0.3)
-    ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    if show and os.environ.get("DISPLAY"):
-        plt.show()
-    plt.close(fig)
-
-
 AUTOPILOTS = ("sim", "ardupilot-sitl", "px4-sitl")
 
 
@@ -250,6 +176,7 @@ def run_demo(
     on_done: Callable[[int], None] | None = None,
     lockstep: bool = True,
     autopilot: str = "sim",
+    pace: bool = False,
 ) -> tuple[dict, list[dict], list[dict], np.ndarray]:
     """Run one flight: a named scenario, or a DemoScenario whose ``traffic`` is a file name in
     sitl_tests/sim/scenarios or a path. Returns (summary, truth records, events, goal ENU).
@@ -258,7 +185,8 @@ def run_demo(
     or a real one, "ardupilot-sitl" / "px4-sitl" (``sitl_tests.sim.autopilots``, at
     ``speedup``; traffic and truth from ``sitl_tests.sim.inject``). ``max_s``: timebase
     seconds (sim seconds in lock-step, else wall). ``on_done(port)`` runs after a flight on the
-    simulated autopilot, before it stops (to inspect the vehicle).
+    simulated autopilot, before it stops (to inspect the vehicle). ``pace``: in lock-step, no
+    faster than ``speedup`` (to watch it; the flight is the same at any pace).
     """
     if autopilot not in AUTOPILOTS:
         raise ValueError(f"autopilot must be one of {', '.join(AUTOPILOTS)}, got {autopilot!r}")
@@ -277,7 +205,7 @@ def run_demo(
     goal = tuple(sc.goal_enu_m)  # east, north of the vehicle's home
     if autopilot == "sim":
         stats, events = _fly_sim(sc, traffic, truth_path, speedup, seed, cfg, workdir, faults,
-                                 rerequest_s, on_done, lockstep, goal)  # fmt: skip
+                                 rerequest_s, on_done, lockstep, goal, pace)  # fmt: skip
     else:
         stats, events = _fly_real(autopilot.removesuffix("-sitl"), traffic, truth_path, speedup,
                                   seed, cfg, workdir, goal)  # fmt: skip
@@ -287,7 +215,7 @@ def run_demo(
 
 
 def _fly_sim(sc, traffic, truth_path, speedup, seed, cfg, workdir, faults, rerequest_s, on_done,
-             lockstep, goal) -> tuple[Stats, list[dict]]:  # fmt: skip
+             lockstep, goal, pace) -> tuple[Stats, list[dict]]:  # fmt: skip
     home = ",".join(str(x) for x in DEFAULT_HOME)
     args = ["--flavor", sc.flavor, f"--home={home}", "--speedup", str(speedup), "--seed",
             str(seed), "--truth", str(truth_path)]  # fmt: skip
@@ -303,9 +231,12 @@ def _fly_sim(sc, traffic, truth_path, speedup, seed, cfg, workdir, faults, rereq
     link = None
     try:
         cfg = replace(cfg, link=replace(cfg.link, connect=f"udpout:127.0.0.1:{port}"))
-        if lockstep and cfg.planning.work_rate_hz is None:
-            cfg = replace(cfg, planning=replace(cfg.planning, work_rate_hz=NOMINAL_WORK_RATE_HZ))
-        timebase = LockstepTimebase(speedup=None) if lockstep else None
+        if lockstep:
+            # Budgets in planner work (the same route on any machine); planned inline: the
+            # simulation waits for the planner anyway, so nothing is gained by a worker.
+            work = cfg.planning.work_rate_hz or NOMINAL_WORK_RATE_HZ
+            cfg = replace(cfg, planning=replace(cfg.planning, work_rate_hz=work, executor="inline"))
+        timebase = LockstepTimebase(speedup=speedup if pace else None) if lockstep else None
         link = MavLink(cfg.link, timebase)
         if timebase is not None:
             timebase.bind(link)
@@ -364,7 +295,12 @@ def main(argv: list[str] | None = None, prog: str | None = None, command: str | 
     p.add_argument("--json", metavar="FILE", help="write the summary as JSON")
     p.add_argument("--plot", metavar="FILE", default="demo.png", help="picture (PNG)")
     p.add_argument("--config", metavar="FILE", help="companion TOML configuration")
-    p.add_argument("--workdir", metavar="DIR", help="keep the sim log, truth and events here")
+    p.add_argument(
+        "--workdir",
+        metavar="DIR",
+        default="ccrrt-demo",
+        help="where the event log, the ground truth and the logs go (default ./ccrrt-demo)",
+    )
     p.add_argument("-v", "--verbose", action="store_true")
     args = p.parse_args(argv)
     logging.basicConfig(
@@ -376,21 +312,21 @@ def main(argv: list[str] | None = None, prog: str | None = None, command: str | 
     except ConfigError as exc:
         print(f"{p.prog}: {exc}", file=sys.stderr)
         return 2
-    with tempfile.TemporaryDirectory(prefix="ccrrt-demo-") as tmp:
-        workdir = Path(args.workdir or tmp)
-        workdir.mkdir(parents=True, exist_ok=True)
-        summary, truth, events, goal = run_demo(
-            args.scenario, args.speedup, args.seed, cfg, workdir, autopilot=args.autopilot
-        )
-        plot_demo(
-            Path(args.plot),
-            truth,
-            events,
-            goal,
-            summary["protected_radius_m"],
-            f"ccrrt demo '{args.scenario}': {SCENARIOS[args.scenario].description}",
-            show=not args.headless,
-        )
+    workdir = Path(args.workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    for stale in ("events.jsonl", "truth.jsonl"):
+        (workdir / stale).unlink(missing_ok=True)
+    summary, truth, events, goal = run_demo(
+        args.scenario, args.speedup, args.seed, cfg, workdir, autopilot=args.autopilot,
+        pace=True,
+    )  # fmt: skip
+    p_cfg = cfg.planning
+    plot_demo(
+        Path(args.plot), truth, events, goal, summary["protected_radius_m"],
+        f"ccrrt demo '{args.scenario}' ({args.autopilot}): "
+        f"{SCENARIOS[args.scenario].description}",
+        p_cfg.risk_delta * p_cfg.plan_risk_fraction, show=not args.headless,
+    )  # fmt: skip
     print(
         f"reached goal: {summary['reached_goal']}, flight time "
         f"{summary['flight_time_s'] or float('nan'):.1f} s (sim)"
@@ -406,6 +342,8 @@ def main(argv: list[str] | None = None, prog: str | None = None, command: str | 
             f"{summary['protected_radius_m']:.0f} m) {flag}"
         )
     print(f"picture: {args.plot}")
+    print(f"event log: {workdir / 'events.jsonl'}; ground truth: {workdir / 'truth.jsonl'}")
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2) + "\n")
+        print(f"summary: {args.json}")
     return 0 if summary["reached_goal"] and not summary["loss_of_separation"] else 1
