@@ -74,8 +74,9 @@ def sender(port: int, seconds: float, rate: float) -> None:
         while n < due:
             i = n % n_aircraft
             k = n // n_aircraft
+            # North at 1.67 m/s (30 degE7 per 0.2 s), as its velocity fields say.
             mav.adsb_vehicle_send(0x200000 + i, int(lat0 + offs[i, 0] + 30 * k),
-                                  int(lon0 + offs[i, 1]), 1, 614000, 9000, 1500, 0, b"BENCH",
+                                  int(lon0 + offs[i, 1]), 1, 614000, 0, 167, 0, b"BENCH",
                                   14, 0, 0x1BF, 1200)  # fmt: skip
             n += 1
         time.sleep(0.0005)

@@ -197,7 +197,8 @@ def main() -> None:
     )
 
     manager = service.manager
-    tracks = manager.tracks()
+    # The live filters (the manager hands out copies): the naive loop below predicts with them.
+    tracks = list(manager._tracks.values())
     t_now = max(tr.t_s for tr in tracks)
     times = t_now + np.linspace(0.0, 60.0, args.times)
     k = len(tracks)

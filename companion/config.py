@@ -172,12 +172,28 @@ class Manoeuvre:
 
 def _default_manoeuvres() -> dict[str, Manoeuvre]:
     # Keys: "default", "mavlink" (MAVLink vehicles), or an ADSB_EMITTER_TYPE number as a string.
+    # 7, 9 and 1 are calibrated on real ADS-B (bench/adsb_consistency.py, README "Motion models
+    # on real traffic"): the smallest model whose 99 % ellipses hold 99 % of the later reports
+    # up to the committed horizon (15 s). "default" (any other emitter type) is the largest of
+    # them. 14 and "mavlink" are calibrated on the simulated intruders only.
     return {
-        "default": Manoeuvre(4.0, 10.0),
+        "default": Manoeuvre(20.0, 15.0),
+        "7": Manoeuvre(15.0, 20.0),  # rotorcraft: air-ambulance helicopters
+        "9": Manoeuvre(20.0, 10.0),  # glider: circling in thermals
+        "1": Manoeuvre(20.0, 15.0),  # light: calibration flights (racetracks, turns)
         "14": Manoeuvre(3.0, 10.0),  # UAV
-        "7": Manoeuvre(6.0, 15.0),  # rotorcraft
         "mavlink": Manoeuvre(2.0, 10.0),
     }
+
+
+def _calibrated_filter_q() -> dict[str, float]:
+    # Filter q (m^2/s^3) of the kinds calibrated on real ADS-B; 14 and "mavlink" use
+    # accel_psd_m2ps3.
+    return {"default": 2.0, "1": 2.0, "7": 2.0, "9": 2.0}
+
+
+def _calibrated_prediction_q() -> dict[str, float]:
+    return {"default": 1.0, "1": 0.0, "7": 1.0, "9": 0.0}
 
 
 @dataclass
@@ -193,12 +209,13 @@ class TrackingConfig:
     mean-square acceleration s2, the white-noise equivalent at horizon h <= T is
     q(h) = 3 s2 (h/4 - h^2/(15 T))."""
     manoeuvre: dict[str, Manoeuvre] = field(default_factory=_default_manoeuvres)
-    """Per kind of traffic ("default", "mavlink", an ADS-B emitter type): the velocity change
-    predictions allow for (a bounded-speed model: position uncertainty grows linearly, not as
-    t^3, beyond tau)."""
-    accel_psd_by_emitter: dict[str, float] = field(default_factory=dict)
-    """ADS-B emitter type (as a string) -> horizontal q, overriding accel_psd_m2ps3."""
-    predict_accel_psd_by_emitter: dict[str, float] = field(default_factory=dict)
+    """Per kind of traffic (``kind_of``: "mavlink", an ADS-B emitter type listed here, else
+    "default"): the velocity change predictions allow for (a bounded-speed model: position
+    uncertainty grows linearly, not as t^3, beyond tau). A kind missing here has none."""
+    accel_psd_by_emitter: dict[str, float] = field(default_factory=_calibrated_filter_q)
+    """Kind (as for ``manoeuvre``) -> horizontal filter q, overriding accel_psd_m2ps3."""
+    predict_accel_psd_by_emitter: dict[str, float] = field(default_factory=_calibrated_prediction_q)
+    """Kind -> horizontal q of predictions, overriding predict_accel_psd_m2ps3."""
     init_speed_sigma_mps: float = 40.0
     """Velocity sigma of a track started from a report without velocity (velocity taken 0)."""
     init_vspeed_sigma_mps: float = 5.0
@@ -206,18 +223,39 @@ class TrackingConfig:
     """Altitude sigma of a track none of whose reports carried an altitude."""
     delete_after_s: float = 20.0
     """A track with no update for this long (vehicle seconds) is deleted."""
+    confirm_reports: int = 3
+    """A new address starts a tentative track, confirmed by this many consistent (gated)
+    reports in a row, none more than ``confirm_gap_s`` after the one before; only confirmed
+    tracks are planning obstacles. 3 confirm a 1 Hz ADS-B aircraft 2 s after its first report,
+    a 2 Hz one after 1 s."""
+    confirm_gap_s: float = 12.0
+    """Vehicle seconds. A tentative track silent this long is deleted; a longer gap starts its
+    run of reports again. 12 s lets a source that reports every 5-10 s be confirmed."""
     max_tracks: int = 256
-    """Track table bound. When full, a new intruder replaces the farthest track from the ownship
-    if it is nearer than that track, else its report is dropped (reason "table_full")."""
-    max_jump_speed_mps: float = 400.0
-    """A report implying a faster move from the track's estimate (after 3 sigma of slack) is an
-    implausible jump, dropped."""
-    max_consecutive_jumps: int = 3
-    """After this many consecutive implausible jumps, the track restarts from the new report."""
+    """Bound on confirmed tracks. When full, a newly confirmed track replaces the farthest
+    confirmed one from the ownship if it is nearer, else it stays tentative."""
+    max_tentative: int = 1024
+    """Bound on tentative tracks, apart: a flood of invented addresses fills this pool only.
+    When full, a new address replaces the tentative track with the fewest reports (the oldest
+    of those); tentative tracks never displace confirmed ones."""
+    gate_prob: float = 0.999
+    """A report whose horizontal position is outside the track's prediction at this probability
+    (squared Mahalanobis distance of the innovation beyond chi-square(2)) does not update the
+    track: it is counted (dropped: gate) and starts, or updates, a competing hypothesis for the
+    address. A hypothesis confirmed in turn is an obstacle too (named ``<id>#2``); the one that
+    goes on being reported outlives the other."""
     set_aside_prob: float = 1e-4
     """An intruder whose probability of being inside the ownship's altitude band (widened by
     vertical_margin_m) stays below this over the planning horizon is set aside (not an obstacle)."""
     vertical_margin_m: float = 100.0
+
+    def kind_of(self, source: str, emitter_type: int | None) -> str:
+        """The key of the per-kind tables for a track: "mavlink" for another MAVLink vehicle, an
+        ADS-B emitter type listed in ``manoeuvre``, else "default"."""
+        if source == "mavlink":
+            return "mavlink"
+        key = str(emitter_type)
+        return key if emitter_type is not None and key in self.manoeuvre else "default"
 
 
 @dataclass
@@ -402,9 +440,10 @@ def validate(cfg: CompanionConfig, where: str = "config") -> None:
         "tracking.init_vspeed_sigma_mps": tracking.init_vspeed_sigma_mps,
         "tracking.unknown_alt_sigma_m": tracking.unknown_alt_sigma_m,
         "tracking.delete_after_s": tracking.delete_after_s,
-        "tracking.max_jump_speed_mps": tracking.max_jump_speed_mps,
         "tracking.max_tracks": tracking.max_tracks,
-        "tracking.max_consecutive_jumps": tracking.max_consecutive_jumps,
+        "tracking.max_tentative": tracking.max_tentative,
+        "tracking.confirm_reports": tracking.confirm_reports,
+        "tracking.confirm_gap_s": tracking.confirm_gap_s,
     }
     for name, noise in [("intake.mavlink_noise", intake.mavlink_noise)] + [
         (f"intake.adsb_noise.{k}", v) for k, v in intake.adsb_noise.items()
@@ -439,6 +478,10 @@ def validate(cfg: CompanionConfig, where: str = "config") -> None:
     for name, value in non_negative.items():
         if not value >= 0:
             raise ConfigError(f"{where}: {name} must be >= 0, got {value}")
+    if not 0.0 < tracking.gate_prob < 1.0:
+        raise ConfigError(
+            f"{where}: tracking.gate_prob must be in (0, 1), got {tracking.gate_prob}"
+        )
     if not 0.0 <= tracking.set_aside_prob < 1.0:
         raise ConfigError(
             f"{where}: tracking.set_aside_prob must be in [0, 1), got {tracking.set_aside_prob}"

@@ -32,7 +32,7 @@ import tomllib
 import numpy as np
 import pymap3d
 
-from companion.config import config_from_dict
+from companion.config import TrackingConfig, config_from_dict
 from companion.mavlink.link import MavLink
 from companion.traffic.service import TrafficService
 from sitl_tests.conftest import HOME, HOME_ARG, REPO
@@ -106,7 +106,11 @@ def _nees(track: dict, truth_en: np.ndarray) -> float:
     return float(err @ np.linalg.solve(np.array(track["cov_en_m2"]), err))
 
 
-def _lockstep_snapshots(sim, config_text: str, seconds: float, every_s: float) -> list[dict]:
+def _lockstep_snapshots(
+    sim, config_text: str, seconds: float, every_s: float, on_snapshot=None
+) -> list[dict]:
+    """Snapshots every ``every_s`` sim seconds for ``seconds``; ``on_snapshot(service, snap)``
+    runs after each, in lock-step (the sim waits)."""
     cfg = config_from_dict(tomllib.loads(config_text))
     cfg.link.connect = f"udpout:127.0.0.1:{sim.port}"
     cfg.intake.reference = HOME_ARG
@@ -121,6 +125,8 @@ def _lockstep_snapshots(sim, config_text: str, seconds: float, every_s: float) -
         while timebase.monotonic() < seconds:
             timebase.sleep(every_s)
             snaps.append(service.snapshot())
+            if on_snapshot is not None:
+                on_snapshot(service, snaps[-1])
         timebase.sleep(0.5)  # the truth file goes on a little past the last snapshot
         return snaps
     finally:
@@ -172,6 +178,149 @@ def test_tracks_match_truth_within_three_sigma(start_sim, tmp_path):
     assert inside >= 0.97 * total
 
 
+HOSTILE_TRAFFIC = {
+    "intruders": [
+        {"kind": "adsb", "icao": "4840D6", "emitter_type": 14, "start_enu_m": [800.0, 750.0, 40.0],
+         "vel_enu_mps": [-5.0, 0.0, 0.0], "accel_psd": 0.05, "rate_hz": 1.0, "pos_noise_m": 5.0,
+         "alt_noise_m": 5.0, "vel_noise_mps": 0.5, "stale_prob": 0.0},
+        {"kind": "adsb", "icao": "7C6DB2", "emitter_type": 14,
+         "start_enu_m": [-1000.0, 450.0, 60.0],
+         "vel_enu_mps": [0.0, 8.0, 0.0], "accel_psd": 0.05, "rate_hz": 1.0, "pos_noise_m": 5.0,
+         "alt_noise_m": 5.0, "vel_noise_mps": 0.5, "stale_prob": 0.0},
+        {"kind": "adsb", "icao": "A1B2C3", "emitter_type": 14, "start_enu_m": [0.0, -1100.0, 50.0],
+         "vel_enu_mps": [0.0, 10.0, 0.0], "start_s": 8.0, "rate_hz": 1.0, "pos_noise_m": 5.0,
+         "alt_noise_m": 5.0, "vel_noise_mps": 0.5, "stale_prob": 0.0},
+    ]
+}  # fmt: skip
+SPOOFED = "icao:4840D6"
+SPOOF_START_S, SPOOF_OFFSET_M = 6.0, 500.0
+
+
+def test_a_flood_and_a_spoof_push_no_real_aircraft_out(start_sim, tmp_path):
+    """150 single-shot invented addresses per second within 200 m of the ownship, for 20 sim s,
+    and from 6 s a second transmitter claiming one real aircraft's address 500 m east of it.
+    Two real aircraft about 1.1 km away, and a third that first reports 8 s into the flood, all
+    at 1 Hz (ArduPilot forwards its traffic list at about 1 Hz: the slowest confirmation).
+    Every real aircraft is confirmed within 2.5 s of being first seen and keeps its confirmed
+    track; in every snapshot no invented address is confirmed or a planning obstacle; the
+    tentative pool stays within its bound. The real tracks stay within 3 sigma of the truth; the
+    spoofed reports are gated and counted, and the spoofer's own hypothesis (``#2``) sits at the
+    place it claims (it is avoided too: nothing tells which transmitter is the aircraft)."""
+    traffic = tmp_path / "traffic.json"
+    traffic.write_text(json.dumps(HOSTILE_TRAFFIC))
+    truth = tmp_path / "truth.jsonl"
+    faults = f"flood=150:200,spoof=4840D6:{SPOOF_START_S}:{SPOOF_OFFSET_M}"
+    sim = start_sim("--lockstep", "--traffic", str(traffic), "--truth", str(truth),
+                    "--seed", "5", "--faults", faults)  # fmt: skip
+    pictures = []
+
+    def picture(service, snap):
+        pic = service.manager.picture(service.link.clock.now_s(), 60.0, radius_m=50.0)
+        pictures.append((snap["time_unix"], pic, len(snap["tentative"])))
+
+    snaps = _lockstep_snapshots(sim, CONFIG, 20.0, 0.5, picture)
+    sim.stop()
+
+    records = [json.loads(line) for line in truth.read_text().splitlines()]
+    times = np.array([r["time_unix"] for r in records])
+    t0 = records[0]["time_unix"] - records[0]["t_sim_s"]
+    real = ("icao:4840D6", "icao:7C6DB2", "icao:A1B2C3")
+    allowed = set(real) | {SPOOFED + "#2"}
+    final = snaps[-1]
+    counters = final["counters"]
+    print(f"counters: {counters}")
+    assert counters["tracks"]["evicted"] > 100  # the flood filled the tentative pool
+    assert counters["dropped"].get("gate", 0) >= 12  # 14 spoofed reports in 14 s
+    seen_s: dict[str, float] = {}  # first snapshot showing the aircraft, tentative or not
+    confirmed_s: dict[str, float] = {}
+    checked = inside = 0
+    for (time_unix, pic, n_tentative), snap in zip(pictures, snaps, strict=True):
+        t_sim = time_unix - t0
+        assert n_tentative <= TrackingConfig().max_tentative
+        assert pic.track_ids <= allowed, sorted(pic.track_ids - allowed)[:5]
+        assert len(pic.obstacles) + len(pic.set_aside) == len(pic.track_ids)
+        truth_snap = _truth_at(records, times, time_unix)
+        tracks = {t["id"]: t for t in snap["tracks"]}
+        shown = set(tracks) | {t["id"] for t in snap["tentative"]}
+        for tid in real:
+            if tid in shown:
+                seen_s.setdefault(tid, t_sim)
+            if tid in pic.track_ids:
+                confirmed_s.setdefault(tid, t_sim)
+            elif tid in confirmed_s:
+                raise AssertionError(f"{tid} lost its confirmed track at t={t_sim:.1f} s")
+            if tid in confirmed_s:
+                checked += 1
+                inside += _nees(tracks[tid], truth_snap[tid]) <= CHI2_2DOF_3SIGMA
+        if t_sim >= SPOOF_START_S + 3.0:
+            fake = tracks[SPOOFED + "#2"]
+            offset = _track_en(fake) - truth_snap[SPOOFED]
+            assert np.linalg.norm(offset - [SPOOF_OFFSET_M, 0.0]) < 30.0, offset
+    delays = {tid: confirmed_s[tid] - seen_s[tid] for tid in real}
+    print(f"confirmed after first seen (s, 0.5 s snapshots): {delays}")
+    assert all(d <= 2.5 for d in delays.values())  # 3 reports at 1 Hz: 2 s
+    print(f"real tracks within 3 sigma: {inside}/{checked}")
+    assert checked >= 90
+    assert inside >= 0.97 * checked
+    truth_now = _truth_at(records, times, final["time_unix"])
+    for track in final["tracks"]:
+        if track["id"] in real:
+            assert _nees(track, truth_now[track["id"]]) <= CHI2_2DOF_3SIGMA
+
+
+def test_a_recorded_helicopter_replayed_over_mavlink_is_tracked_within_its_bounds(
+    start_sim, tmp_path
+):
+    """A real air-ambulance helicopter (tests/data/adsb/, REGA over Zurich) replayed through the
+    sim as ADSB_VEHICLE at its recorded times (the PX4 flavour, which forwards every report;
+    ArduPilot's ~1 Hz forwarding drops some of a 1 Hz recording's), placed 1.5 km from home,
+    tracked with the default configuration for 120 sim s. It is confirmed within 2.5 s of its
+    first report and keeps its track; the planner's prediction of it (the picture's obstacle,
+    the calibrated rotorcraft model) holds the recorded position 10 s later inside its 99 %
+    ellipse at least 97 % of the time (NIS against the recording, which is itself 10 m noisy:
+    report covariance added)."""
+    traffic = tmp_path / "traffic.json"
+    recording = REPO / "tests" / "data" / "adsb" / "ambulances_rega_zh.json.gz"
+    traffic.write_text(json.dumps({"intruders": [
+        {"kind": "replay", "recording": str(recording), "from_s": 60.0,
+         "start_enu_m": [-1000.0, 1200.0, 40.0], "start_s": 2.0},
+    ]}))  # fmt: skip
+    truth = tmp_path / "truth.jsonl"
+    sim = start_sim("--lockstep", "--flavor", "px4", "--traffic", str(traffic), "--truth",
+                    str(truth), "--seed", "6")  # fmt: skip
+    pictures = []
+
+    def picture(service, snap):
+        now = service.link.clock.now_s()
+        # The ownship's band: up to 200 m, so that the altitude rule keeps the helicopter
+        # (it climbs 140 m in this window).
+        pictures.append((snap["time_unix"], service.manager.picture(now, 30.0, (0.0, 200.0))))
+
+    snaps = _lockstep_snapshots(sim, "", 120.0, 0.5, picture)
+    sim.stop()
+    records = [json.loads(line) for line in truth.read_text().splitlines()]
+    times = np.array([r["time_unix"] for r in records])
+    tid = "icao:4B43AC"
+    first = next(i for i, s in enumerate(snaps) if any(t["id"] == tid for t in s["tentative"]
+                                                       + s["tracks"]))  # fmt: skip
+    confirmed = next(i for i, s in enumerate(snaps) if any(t["id"] == tid for t in s["tracks"]))
+    print(f"confirmed {0.5 * (confirmed - first):.1f} s after first seen")
+    assert confirmed - first <= 5
+    inside = total = 0
+    r = 10.0**2 * np.eye(2)  # the intake's rotorcraft report noise
+    for time_unix, pic in pictures[confirmed:]:
+        assert tid in pic.track_ids, f"lost at {time_unix}"
+        if time_unix + 10.0 > times[-1]:
+            break
+        (obstacle,) = [o for o in pic.obstacles if o.name == tid]
+        mean, cov = obstacle.predict(np.array([10.0]))
+        err = _truth_at(records, times, time_unix + 10.0)[tid] - mean[0]
+        inside += float(err @ np.linalg.solve(cov[0] + r, err)) <= 9.21
+        total += 1
+    print(f"10 s predictions within the 99 % ellipse: {inside}/{total}")
+    assert total >= 150 and inside >= 0.97 * total
+
+
 def test_track_cli_writes_every_track_in_real_time(start_sim, tmp_path):
     """The real-time smoke test: ``ccrrt track`` as a user runs it, against the sim at 5x."""
     traffic = tmp_path / "traffic.json"
@@ -189,8 +338,8 @@ def test_track_cli_writes_every_track_in_real_time(start_sim, tmp_path):
     sim.stop()
     assert result.returncode == 0, result.stderr
     final = json.loads(out_json.read_text())
-    assert set(final) == {"reference", "time_unix", "counters", "tracks"}
-    assert set(final["counters"]) == {"accepted", "dropped"}
+    assert set(final) == {"reference", "time_unix", "counters", "tracks", "tentative"}
+    assert set(final["counters"]) == {"accepted", "dropped", "tracks"}
     assert not {"malformed", "internal_error"} & set(final["counters"]["dropped"])
     assert {t["id"] for t in final["tracks"]} == {
         "icao:4840D6", "icao:7C6DB2", "icao:A1B2C3", "sysid:7"

@@ -125,6 +125,10 @@ def test_bad_arguments_are_named():
     assert r.returncode == 2 and "lsos" in r.stderr
     r = _run_cli("--faults", "loss=1.5")
     assert r.returncode == 2 and "'loss'" in r.stderr
+    r = _run_cli("--faults", "flood=150")
+    assert r.returncode == 2 and "RATE:RADIUS_M" in r.stderr
+    r = _run_cli("--faults", "spoof=XYZ:5:500")
+    assert r.returncode == 2 and "ICAO:START_S:OFFSET_M" in r.stderr
     r = _run_cli("--home", "-95,149,584")
     assert r.returncode == 2 and "latitude" in r.stderr
     r = _run_cli("--listen", "udp:127.0.0.1:0")

@@ -117,19 +117,21 @@ def test_duplicates_floods_and_out_of_order():
     assert intake.handle(adsb(tslc=1), 12.5) == "duplicate"  # resent stale copy: tslc grew
     assert intake.handle(adsb(lat_deg=HOME[0] + 0.0101), 10.03) == "rate_limited"
     assert intake.handle(adsb(lat_deg=HOME[0] + 0.0101), 9.0) == "out_of_order"
-    assert intake.handle(adsb(), 12.5) == "accepted"  # a hovering intruder still updates
-    assert intake.handle(adsb(lat_deg=HOME[0] + 0.0102), 13.5) == "accepted"
+    assert intake.handle(adsb(), 12.5) == "accepted"  # a repeat after the window updates
 
 
-def test_implausible_jump_dropped_then_track_restarts():
-    intake = make_intake(tracking=TrackingConfig(max_consecutive_jumps=3))
-    intake.handle(adsb(), 10.0)
-    far = HOME[0] + 0.5  # ~55 km away one second later
-    assert intake.handle(adsb(lat_deg=far), 11.0) == "implausible_jump"
-    assert intake.handle(adsb(lat_deg=far + 0.0001), 12.0) == "implausible_jump"
-    assert intake.handle(adsb(lat_deg=far + 0.0002), 13.0) == "accepted"
-    assert intake.manager.counters.restarted == 1
-    assert intake.manager.get("icao:4840D6").n_updates == 1
+def test_a_jump_is_gated_and_counted_and_never_moves_the_track():
+    intake = make_intake()
+    deg_per_m = 1.0 / (111_320 * math.cos(math.radians(HOME[0])))
+    for k in range(3):  # a real aircraft flying east at 20 m/s: confirmed
+        assert intake.handle(adsb(lon_deg=HOME[1] + 20 * k * deg_per_m), 10.0 + k) == "accepted"
+    far = HOME[0] + 0.5  # ~55 km away, the next seconds
+    for k, lat in enumerate((far, far + 0.0001, far + 0.0002)):
+        assert intake.handle(adsb(lat_deg=lat), 12.5 + k) == "gate"
+    assert intake.counters.dropped["gate"] == 3 and intake.manager.counters.gated == 3
+    track = intake.manager.get("icao:4840D6")
+    assert track.n_updates == 3 and track.confirmed and track.state[1] < 2000.0
+    assert intake.manager.get("icao:4840D6#2").n_updates == 3  # the competing hypothesis
 
 
 def test_ownship_messages_and_echoes_are_never_traffic():
@@ -158,10 +160,9 @@ def test_mavlink_vehicles_need_a_heartbeat_and_use_their_own_clock():
     # (0.05 s) maps its clock, so a late delivery is stamped when it was sent, not received.
     assert intake.handle(global_position(7, 5000, vel_ned_mps=(0, 10, 0)), 105.05) == "accepted"
     assert intake.handle(global_position(7, 5250, lat_deg=HOME[0] + 1e-6), 105.60) == "accepted"
-    track = intake.manager.get("sysid:7")
-    assert track.t_s == pytest.approx(105.30)
+    assert intake.manager.get("sysid:7").t_s == pytest.approx(105.30)
     assert intake.handle(global_position(7, 6000, lat_deg=HOME[0] + 2e-6), 106.10) == "accepted"
-    assert track.t_s == pytest.approx(106.05)
+    assert intake.manager.get("sysid:7").t_s == pytest.approx(106.05)
     assert intake.handle(global_position(7, 6000), 106.2) == "duplicate"
     assert intake.handle(global_position(7, 5900), 106.2) == "time_backwards"
     assert intake.manager.get("icao:000007") is None  # sysid and ICAO ids never mix
@@ -322,9 +323,10 @@ def test_random_bytes_through_the_parser_never_reach_intake_as_traffic():
 
 def test_flood_of_invented_addresses_stays_bounded_in_tracks_memory_and_time():
     """100 000 ADS-B reports, each from a new random ICAO address at a random place within
-    20 km: the table never exceeds max_tracks (256), intake's per-address memory stays within
-    4 x max_tracks, the tracks kept are the ones nearest the ownship, and it takes < 20 s
-    (4-6 s measured on this 2-core machine, depending on load)."""
+    20 km: no address is reported twice, so none is confirmed (no phantom obstacle); the
+    tentative pool never exceeds max_tentative, and intake's per-address memory stays within
+    4 x max_tracks. (Its speed is bench/track_bench.py's to measure.)"""
+    limit = TrackingConfig().max_tentative
     intake = make_intake(min_report_interval_s=0.0)
     frame = EnuFrame(*HOME)
     rng = np.random.default_rng(7)
@@ -355,14 +357,11 @@ def test_flood_of_invented_addresses_stays_bounded_in_tracks_memory_and_time():
     for i, msg in enumerate(msgs):
         intake.handle(msg, 10.0 + i * 1e-4)
         if i % 997 == 0:
-            assert len(intake.manager) <= 256
+            assert len(intake.manager) <= limit
     elapsed = time.perf_counter() - start
     print(f"flood: {n} invented addresses in {elapsed:.2f} s ({n / elapsed:.0f} msg/s)")
-    assert len(intake.manager) == 256
+    assert len(intake.manager) == limit and intake.manager.n_confirmed == 0
+    assert intake.manager.obstacles(20.0, 60.0)[0] == []
     assert len(intake._last_adsb) <= 4 * 256 and len(intake._source_clocks) == 0
-    kept = np.array([np.hypot(*t.state[:2]) for t in intake.manager.tracks()])
-    ranges = np.sort(np.hypot(east, north))
-    assert kept.max() <= ranges[255] + 0.1  # the 256 nearest survive (degE7 rounding: cm)
     c = intake.counters
     assert c.received == n and c.accepted + sum(c.dropped.values()) == n
-    assert elapsed < 20.0

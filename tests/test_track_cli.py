@@ -47,6 +47,7 @@ def test_short_run_writes_the_json_form(tmp_path):
     cli.start()
     try:
         boot_ms, lat_e7 = 0, int((HOME[0] + 0.01) * 1e7)
+        last_lat_e7 = [lat_e7]
         mav = autopilot.conn.mav
         while cli.is_alive():
             autopilot.conn.select(0.05)  # paces the scripted autopilot at ~20 Hz of its time
@@ -61,6 +62,7 @@ def test_short_run_writes_the_json_form(tmp_path):
                 boot_ms, int(HOME[0] * 1e7), int(HOME[1] * 1e7), int(HOME[2] * 1e3), 0, 0, 0, 0, 0
             )
             if boot_ms % 500 == 0:
+                last_lat_e7[0] = lat_e7
                 mav.send(
                     ENCODER.adsb_vehicle_encode(0x4840D6, lat_e7, int(HOME[1] * 1e7), 1, 700000,
                                                  0, 1100, 0, b"UAM123", 14, 1, 0x1FF, 0)
@@ -70,13 +72,19 @@ def test_short_run_writes_the_json_form(tmp_path):
         autopilot.close()
     assert result == [0]
     snap = json.loads(out.read_text())
-    assert set(snap) == {"reference", "time_unix", "counters", "tracks"}
+    assert set(snap) == {"reference", "time_unix", "counters", "tracks", "tentative"}
     assert snap["reference"] == {"lat": HOME[0], "lon": HOME[1], "alt": HOME[2]}
     assert 1.7e9 < snap["time_unix"] < 1.7e9 + 60  # the vehicle's SYSTEM_TIME clock
-    assert snap["counters"]["accepted"] >= 1 and set(snap["counters"]) == {"accepted", "dropped"}
-    (track,) = snap["tracks"]
+    assert snap["counters"]["accepted"] >= 1 and set(snap["counters"]) == {
+        "accepted",
+        "dropped",
+        "tracks",
+    }
+    # Confirmed after 3 reports (1 s of the scripted clock); on a busy machine the run may end
+    # before that, and the aircraft is listed as tentative, with the same fields.
+    (track,) = snap["tracks"] + snap["tentative"]
     assert track["id"] == "icao:4840D6"
-    assert track["lat"] == pytest.approx(HOME[0] + 0.01, abs=2e-4)
+    assert HOME[0] + 0.01 - 2e-4 < track["lat"] < last_lat_e7[0] * 1e-7 + 2e-4
     assert track["alt_m"] == pytest.approx(700.0, abs=20.0)
     assert len(track["enu_m"]) == 3 and len(track["cov_en_m2"]) == 2
     assert track["last_update_unix"] <= snap["time_unix"]

@@ -1,4 +1,5 @@
-"""Track management: lifecycle, the track bound and its policy, altitude set-aside, resets."""
+"""Track management: confirmation, the gate and competing hypotheses, the two bounded pools,
+coasting and deletion, altitude set-aside, snapshots, resets."""
 
 from __future__ import annotations
 
@@ -23,45 +24,147 @@ def meas(track_id, t_s, e=0.0, n=0.0, u=100.0, vel=(10.0, 0.0, 0.0), sd=5.0, emi
     )
 
 
-def test_lifecycle_create_update_coast_delete_reacquire():
-    mgr = TrackManager(TrackingConfig(delete_after_s=20.0))
-    assert mgr.ingest(meas("icao:000001", 0.0)) is None
-    assert mgr.ingest(meas("sysid:1", 0.0, e=500)) is None  # ICAO 1 and sysid 1 kept apart
-    for k in range(1, 6):
-        assert mgr.ingest(meas("icao:000001", float(k), e=10.0 * k)) is None
-    assert len(mgr) == 2 and mgr.counters.created == 2 and mgr.counters.updated == 5
-    track = mgr.get("icao:000001")
-    assert track.n_updates == 6 and mgr.get("sysid:1").n_updates == 1
-    # Coasting: no reports, prediction spreads with time, state untouched.
-    sd_5 = np.sqrt(track.predict(10.0).pos_cov_m2[0, 0])
-    sd_20 = np.sqrt(track.predict(25.0).pos_cov_m2[0, 0])
-    assert sd_20 > sd_5 > np.sqrt(track.state_cov[0, 0])
-    assert mgr.prune(24.9) == ["sysid:1"]  # silent for 24.9 s > 20 s; the other for 19.9 s
-    assert mgr.prune(25.5) == ["icao:000001"]
-    assert len(mgr) == 0 and mgr.counters.deleted == 2
-    # Re-acquisition: a fresh track from the new report, not the old state.
-    assert mgr.ingest(meas("icao:000001", 40.0, e=-300.0, vel=None)) is None
-    fresh = mgr.get("icao:000001")
-    assert fresh is not track and fresh.n_updates == 1 and fresh.state[0] == -300.0
+def flying(mgr, track_id, t0, n, e0=0.0, north=0.0, u=100.0, dt=1.0, speed=10.0, emitter=None):
+    """``n`` reports of an aircraft flying east at ``speed`` m/s from ``e0``."""
+    return [
+        mgr.ingest(
+            meas(
+                track_id,
+                t0 + k * dt,
+                e=e0 + speed * k * dt,
+                n=north,
+                u=u,
+                vel=(speed, 0.0, 0.0),
+                emitter=emitter,
+            )
+        )  # fmt: skip
+        for k in range(n)
+    ]
+
+
+def obstacle_names(mgr, t_s=0.0):
+    return {o.name for o in mgr.obstacles(plan_t0_s=t_s, horizon_s=30.0)[0]}
+
+
+def test_a_new_address_is_tentative_until_three_consistent_reports_confirm_it():
+    mgr = TrackManager(TrackingConfig(confirm_reports=3, confirm_gap_s=12.0))
+    assert flying(mgr, "icao:000001", 0.0, 2) == [None, None]
+    assert not mgr.get("icao:000001").confirmed and obstacle_names(mgr) == set()
+    assert mgr.picture(1.0, 30.0).tentative == 1 and mgr.picture(1.0, 30.0).track_ids == set()
+    assert mgr.ingest(meas("icao:000001", 2.0, e=20.0)) is None  # the third in a row
+    assert mgr.get("icao:000001").confirmed and obstacle_names(mgr) == {"icao:000001"}
+    assert mgr.counters.confirmed == 1
+    # A source that reports every 5 s is confirmed too, 10 s after its first report.
+    flying(mgr, "icao:000005", 0.0, 3, dt=5.0, e0=3000.0)
+    assert mgr.get("icao:000005").confirmed
+
+
+def test_a_gap_restarts_confirmation_and_silent_tentative_tracks_are_deleted():
+    mgr = TrackManager(TrackingConfig(confirm_reports=3, confirm_gap_s=12.0))
+    mgr.ingest(meas("icao:00000A", 0.0))  # a single report, never again
+    flying(mgr, "icao:00000B", 0.0, 2, dt=2.0)  # 2 reports, then 13 s of silence ...
+    mgr.ingest(meas("icao:00000C", 1.0, e=900.0))
+    flying(mgr, "icao:00000C", 14.0, 2, e0=1030.0)  # ... and C starts again after 13 s
+    assert not mgr.get("icao:00000C").confirmed and mgr.get("icao:00000C").n_updates == 2
+    assert mgr.get("icao:00000A") is None and mgr.get("icao:00000B") is None  # silent > 12 s
+    assert mgr.prune(27.5) == ["icao:00000C"]
+    assert len(mgr) == 0 and mgr.counters.unconfirmed == 4 and mgr.counters.confirmed == 0
     assert mgr.counters.reacquired == 1
 
 
-def test_bound_keeps_the_nearest_to_the_ownship():
+def test_lifecycle_coast_delete_reacquire():
+    mgr = TrackManager(TrackingConfig(delete_after_s=20.0))
+    flying(mgr, "icao:000001", 0.0, 6)
+    flying(mgr, "sysid:1", 0.0, 3, e0=500.0)  # ICAO 1 and sysid 1 kept apart
+    assert len(mgr) == 2 and mgr.n_confirmed == 2
+    track = mgr.get("icao:000001")
+    assert track.n_updates == 6
+    # Coasting: predictions spread with time; the snapshot is a copy.
+    sd_5 = np.sqrt(mgr.tracks(10.0)[0].prediction.pos_cov_m2[0, 0])
+    sd_20 = np.sqrt(mgr.tracks(25.0)[0].prediction.pos_cov_m2[0, 0])
+    assert sd_20 > sd_5 > np.sqrt(track.state_cov[0, 0])
+    track.state[0] = 1e9
+    assert mgr.get("icao:000001").state[0] != 1e9  # readers hold copies, not the filter
+    assert mgr.prune(22.5) == ["sysid:1"]  # silent 20.5 s; the other for 17.5 s
+    assert mgr.prune(25.5) == ["icao:000001"]
+    assert len(mgr) == 0 and mgr.counters.deleted == 2
+    # Re-acquisition: a fresh (tentative) track from the new report, not the old state.
+    assert mgr.ingest(meas("icao:000001", 40.0, e=-300.0, vel=None)) is None
+    fresh = mgr.get("icao:000001")
+    assert fresh.n_updates == 1 and fresh.state[0] == -300.0 and not fresh.confirmed
+    assert mgr.counters.reacquired == 1
+
+
+def test_a_jump_is_gated_counted_and_followed_as_a_competing_hypothesis():
+    mgr = TrackManager(TrackingConfig(gate_prob=0.999))
+    flying(mgr, "icao:ABCDEF", 0.0, 5)  # confirmed, at E 40 at t 4
+    # A spoofed position 2 km away: gated, the track keeps its course.
+    assert mgr.ingest(meas("icao:ABCDEF", 5.0, e=2050.0, n=0.0)) == "gate"
+    assert mgr.get("icao:ABCDEF").state[0] == pytest.approx(40.0, abs=1.0)
+    assert mgr.counters.gated == 1
+    assert not mgr.get("icao:ABCDEF#2").confirmed
+    # The real aircraft goes on (passes the gate), and so does the spoof: both stay known.
+    for k in range(6, 10):
+        assert mgr.ingest(meas("icao:ABCDEF", k - 0.5, e=10.0 * (k - 0.5))) is None
+        assert mgr.ingest(meas("icao:ABCDEF", float(k), e=2000.0 + 10.0 * k)) == "gate"
+    # Two consistent hypotheses for one address: planning avoids both.
+    assert obstacle_names(mgr, 9.0) == {"icao:ABCDEF", "icao:ABCDEF#2"}
+    # The first goes silent; the one that keeps being reported takes the address.
+    for k in range(10, 32):
+        mgr.ingest(meas("icao:ABCDEF", float(k), e=2000.0 + 10.0 * k))
+    assert mgr.get("icao:ABCDEF#2") is None
+    assert mgr.get("icao:ABCDEF").state[0] == pytest.approx(2310.0, abs=5.0)
+    assert mgr.get("icao:ABCDEF").confirmed
+
+
+def test_a_shadow_of_the_same_aircraft_is_merged_back():
+    mgr = TrackManager(TrackingConfig())
+    flying(mgr, "icao:ABCDEF", 0.0, 5)  # east at 10 m/s, at E 40 at t 4
+    assert mgr.ingest(meas("icao:ABCDEF", 5.0, e=250.0)) == "gate"  # one report 200 m off
+    assert mgr.get("icao:ABCDEF#2") is not None
+    for k in (6.0, 7.0):
+        assert mgr.ingest(meas("icao:ABCDEF", k, e=10.0 * k)) is None
+    mgr.prune(8.0)  # the shadow's prediction has spread over the aircraft's own: merged
+    assert mgr.get("icao:ABCDEF#2") is None and mgr.counters.merged == 1
+
+
+def test_single_shot_addresses_replace_each_other_and_never_a_confirmed_track():
+    mgr = TrackManager(TrackingConfig(max_tentative=8, max_tracks=4))
+    flying(mgr, "icao:000001", 0.0, 3, e0=5000.0)  # a real, far aircraft: confirmed
+    for i in range(1, 200):  # invented addresses, each once, all very near
+        mgr.ingest(meas(f"icao:F{i:05X}", 2.0 + 0.01 * i, e=10.0, n=float(i)))
+    assert mgr.n_confirmed == 1 and mgr.get("icao:000001").confirmed
+    assert len(mgr) <= 1 + 8
+    # A real newcomer among the flood still gets confirmed while fewer new addresses than the
+    # tentative pool (8) arrive between two of its reports: the flood replaces its own kind.
+    for k in range(3):
+        mgr.ingest(meas("icao:000002", 4.0 + k * 0.5, e=1000.0 + 5.0 * k))
+        for i in range(7):
+            mgr.ingest(meas(f"icao:E{k:02X}{i:03X}", 4.0 + k * 0.5 + 0.01 * (i + 1), e=20.0))
+    assert mgr.get("icao:000002").confirmed
+    # The bound of that: more than the pool between two of its reports, and it is lost.
+    for k in range(3):
+        mgr.ingest(meas("icao:000003", 6.0 + k * 0.5, e=1500.0 + 5.0 * k))
+        for i in range(9):
+            mgr.ingest(meas(f"icao:D{k:02X}{i:03X}", 6.0 + k * 0.5 + 0.01 * (i + 1), e=20.0))
+    assert mgr.get("icao:000003") is None
+
+
+def test_the_confirmed_pool_keeps_the_nearest():
     mgr = TrackManager(TrackingConfig(max_tracks=3))
     mgr.set_ownship(np.array([1000.0, 0.0, 100.0]))
-    for i, e in enumerate([0.0, 500.0, 900.0]):  # ranges 1000, 500, 100
-        assert mgr.ingest(meas(f"icao:00000{i + 1}", 1.0, e=e)) is None
-    assert mgr.ingest(meas("icao:00000A", 1.1, e=-2000.0)) == "table_full"  # 3000 m: farther
-    assert mgr.ingest(meas("icao:00000B", 1.2, e=1200.0)) is None  # 200 m evicts the 1000 m one
-    assert {t.track_id for t in mgr.tracks()} == {"icao:000002", "icao:000003", "icao:00000B"}
+    for i, e in enumerate([0.0, 500.0, 900.0]):  # ranges ~1000, ~500, ~100
+        flying(mgr, f"icao:00000{i + 1}", 0.0, 3, e0=e, speed=0.1)
+    far = flying(mgr, "icao:00000A", 1.0, 3, e0=-2000.0, speed=0.1)  # 3000 m: farther
+    assert far == [None, None, None] and not mgr.get("icao:00000A").confirmed
+    flying(mgr, "icao:00000B", 1.0, 3, e0=1200.0, speed=0.1)  # 200 m: replaces the 1000 m one
+    names = {t.track_id for t in mgr.tracks(confirmed_only=True)}
+    assert names == {"icao:000002", "icao:000003", "icao:00000B"}
     assert mgr.counters.evicted == 1
-    # A full table makes room for newcomers once silent tracks are deleted.
-    assert mgr.ingest(meas("icao:00000C", 30.0, e=-5000.0)) is None
-    assert len(mgr) == 1
 
 
 def test_altitude_band_rule_sets_aside_only_improbable_intruders():
-    cfg = TrackingConfig(vertical_margin_m=100.0, set_aside_prob=1e-4)
+    cfg = TrackingConfig(vertical_margin_m=100.0, set_aside_prob=1e-4, confirm_reports=1)
     mgr = TrackManager(cfg)
     mgr.set_ownship(np.array([0.0, 0.0, 100.0]))
     mgr.ingest(meas("icao:000001", 0.0, u=1500.0, vel=(10, 0, 0)))  # far above, level
@@ -76,18 +179,23 @@ def test_altitude_band_rule_sets_aside_only_improbable_intruders():
     t2 = mgr.get("icao:000002")
     assert mgr.band_probability(t2, (80.0, 120.0), np.array([0.0])) < 1e-12
     assert mgr.band_probability(t2, (80.0, 120.0), np.linspace(0.0, 60.0, 21)) > 1e-4
-    # Default band: the ownship's current altitude.
     _, aside_default = mgr.obstacles(plan_t0_s=0.0, horizon_s=60.0)
     assert aside_default == ["icao:000001"]
 
 
-def test_obstacles_are_on_the_planner_clock():
-    mgr = TrackManager(TrackingConfig(accel_psd_m2ps3=0.2, predict_accel_psd_m2ps3=1.5))
-    mgr.ingest(meas("icao:000001", 100.0, e=50.0))
-    (obstacle,), _ = mgr.obstacles(plan_t0_s=103.0, horizon_s=30.0, radius_m=20.0, alpha=0.01)
+def test_obstacles_are_on_the_planner_clock_with_the_manoeuvre_model_and_the_cap():
+    cfg = TrackingConfig(accel_psd_m2ps3=0.2, predict_accel_psd_m2ps3=1.5, confirm_reports=1)
+    mgr = TrackManager(cfg)
+    mgr.ingest(meas("icao:000001", 100.0, e=50.0, emitter=14))
+    (obstacle,), _ = mgr.obstacles(plan_t0_s=103.0, horizon_s=30.0, radius_m=20.0, alpha=0.01,
+                                   cov_cap_s=15.0)  # fmt: skip
     assert obstacle.t0_s == pytest.approx(-3.0) and obstacle.accel_psd == 1.5
-    means, _ = obstacle.predict(np.array([0.0]))
+    uav = cfg.manoeuvre["14"]
+    assert (obstacle.manoeuvre_sigma_mps, obstacle.manoeuvre_tau_s) == (uav.sigma_mps, uav.tau_s)
+    means, covs = obstacle.predict(np.array([0.0, 15.0, 40.0]))
     np.testing.assert_allclose(means[0], [80.0, 0.0])  # 3 s at 10 m/s from E = 50
+    np.testing.assert_allclose(covs[2], covs[1])  # capped at T_c = 15 s
+    assert means[2, 0] > means[1, 0]  # while the mean goes on moving
     ids, m_all, c_all = mgr.predict_horizontal(np.array([103.0, 113.0]))
     assert ids == ["icao:000001"] and m_all.shape == (1, 2, 2) and c_all.shape == (1, 2, 2, 2)
     np.testing.assert_allclose(m_all[0, 1], [180.0, 0.0])
@@ -95,15 +203,17 @@ def test_obstacles_are_on_the_planner_clock():
 
 def test_reset_drops_everything():
     mgr = TrackManager()
-    mgr.ingest(meas("icao:000001", 1.0))
+    flying(mgr, "icao:000001", 1.0, 3)
     mgr.reset()
-    assert len(mgr) == 0 and mgr.counters.resets == 1
+    assert len(mgr) == 0 and mgr.n_confirmed == 0 and mgr.counters.resets == 1
     assert mgr.ingest(meas("icao:000001", 0.5)) is None  # earlier times are fine after a reset
 
 
 def test_emitter_specific_process_noise():
-    mgr = TrackManager(TrackingConfig(accel_psd_by_emitter={"7": 2.0}))
+    mgr = TrackManager(TrackingConfig(accel_psd_by_emitter={"7": 2.0}, confirm_reports=1))
     mgr.ingest(meas("icao:000001", 1.0, emitter=7))
     mgr.ingest(meas("icao:000002", 1.0, emitter=14))
-    assert mgr.get("icao:000001").accel_psd_m2ps3 == 2.0
-    assert mgr.get("icao:000002").accel_psd_m2ps3 == 0.5
+    by_name = {o.name: o for o in mgr.obstacles(1.0, 30.0)[0]}
+    heli, uav = mgr._tracks["icao:000001"], mgr._tracks["icao:000002"]
+    assert (heli.accel_psd_m2ps3, uav.accel_psd_m2ps3) == (2.0, 0.5)
+    assert by_name["icao:000001"].manoeuvre_sigma_mps > by_name["icao:000002"].manoeuvre_sigma_mps

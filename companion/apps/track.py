@@ -118,7 +118,10 @@ def show_table(service: TrafficService, snap: dict[str, Any], out: TextIO) -> No
     else:
         alive = "alive" if link.autopilot_alive else "SILENT"
         state = f"autopilot sysid {ap.sysid} ({ap.flavor}) {alive}"
-    lines.append(f"{state}   vehicle t {link.clock.now_s():.1f} s   tracks {len(snap['tracks'])}")
+    lines.append(
+        f"{state}   vehicle t {link.clock.now_s():.1f} s   tracks {len(snap['tracks'])} "
+        f"(+ {len(snap['tentative'])} tentative, not yet confirmed)"
+    )
     lines.append(
         f"{'id':<14} {'src':<7} {'E m':>8} {'N m':>8} {'U m':>7} {'spd m/s':>7} {'hdg':>5}"
         f" {'1sig m':>7} {'age s':>6}"

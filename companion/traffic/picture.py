@@ -19,14 +19,15 @@ class TrafficPicture:
     """Obstacles of the tracks that may steer planning, predicted from vehicle time ``t_s``.
 
     ``obstacles`` have planner time 0 at ``t_s`` and carry the protected radius; ``set_aside``
-    are tracks the altitude rule keeps out of planning; ``track_ids`` every track, whatever
-    its state.
+    are confirmed tracks the altitude rule keeps out of planning; ``track_ids`` the confirmed
+    tracks, whatever the altitude rule says of them.
     """
 
     t_s: float
     obstacles: tuple[ConstantVelocityObstacle, ...] = ()
     track_ids: frozenset[str] = frozenset()
     set_aside: tuple[str, ...] = ()
+    tentative: int = 0  # tracks not confirmed yet: counted, never obstacles
 
     def at(self, epoch_s: float) -> list[ConstantVelocityObstacle]:
         """The obstacles with planner time 0 at vehicle time ``epoch_s``."""

@@ -1,13 +1,16 @@
 """The traffic picture on a link: intake + track manager wired to a ``MavLink``, and its snapshot.
 
 ``TrafficService(config, link)`` subscribes intake to the link; ``snapshot()`` gives every track's
-estimate at one instant in the JSON form of ``ccrrt track --json`` (issue 4)::
+estimate at one instant in the JSON form of ``ccrrt track --json``: the confirmed tracks (those
+planning avoids) under "tracks", the tentative ones (not confirmed yet) under "tentative"::
 
     {"reference": {"lat": .., "lon": .., "alt": ..}, "time_unix": ..,
-     "counters": {"accepted": n, "dropped": {"reason": n, ...}},
+     "counters": {"accepted": n, "dropped": {"reason": n, ...},
+                  "tracks": {"created": n, "confirmed": n, "gated": n, "evicted": n, ...}},
      "tracks": [{"id": "icao:4840D6", "lat": .., "lon": .., "alt_m": .., "enu_m": [e, n, u],
                  "vel_enu_mps": [ve, vn, vu], "cov_en_m2": [[.., ..], [.., ..]],
-                 "last_update_unix": ..}, ...]}
+                 "last_update_unix": ..}, ...],
+     "tentative": [{...the same fields...}, ...]}
 
 Units: WGS84 degrees, metres (alt AMSL), ENU metres around the reference, m/s, Unix seconds on
 the vehicle's clock (SYSTEM_TIME; the wall clock without it). A track without a known altitude
@@ -42,11 +45,10 @@ class TrafficService:
         t_s = clock.now_s() if t_s is None else t_s
         self.manager.prune(t_s)
         frame = self.intake.frame
-        with self.manager.lock:  # no update may land between a track's x and P being read
-            tracks = sorted(self.manager.tracks(), key=lambda tr: tr.track_id)
-            preds = [(track, track.predict(t_s)) for track in tracks]
-        out = []
-        for track, pred in preds:
+        snaps = sorted(self.manager.tracks(t_s), key=lambda tr: tr.track_id)  # copies, one set
+        out: dict[bool, list] = {True: [], False: []}
+        for track in snaps:
+            pred = track.prediction
             enu = pred.pos_enu_m.copy()
             vel = pred.vel_enu_mps.copy()
             if not track.has_altitude:
@@ -54,7 +56,7 @@ class TrafficService:
             lat = lon = alt = None
             if frame is not None:
                 lat, lon, alt = frame.to_lla(np.nan_to_num(enu, nan=0.0))
-            out.append(
+            out[track.confirmed].append(
                 {
                     "id": track.track_id,
                     "lat": None if lat is None else float(lat),
@@ -75,8 +77,10 @@ class TrafficService:
             "counters": {
                 "accepted": counters.accepted,
                 "dropped": dict(sorted(counters.dropped.items())),
+                "tracks": self.manager.counters.as_dict(),
             },
-            "tracks": out,
+            "tracks": out[True],
+            "tentative": out[False],
         }
 
 

@@ -125,8 +125,9 @@ class Track:
         predict_accel_psd_m2ps3: float | None = None,
         manoeuvre_sigma_mps: float = 0.0,
         manoeuvre_tau_s: float = 0.0,
+        track_id: str | None = None,
     ) -> None:
-        self.track_id = first.track_id
+        self.track_id = track_id or first.track_id
         self.source = first.source
         self.callsign = first.callsign
         self.emitter_type = first.emitter_type
@@ -141,11 +142,11 @@ class Track:
         self._q_predict = process_noise_blocks(
             self.predict_accel_psd_m2ps3, self.vert_accel_psd_m2ps3
         )
-        self.created_t_s = first.t_s
         self.t_s = first.t_s
         self.n_updates = 1
         self.has_altitude = first.has_altitude
-        self.consecutive_jumps = 0
+        self.confirmed = False
+        self.run_length = 1  # reports in a row, none further than the confirmation gap apart
 
         x = np.zeros(6)
         p = np.zeros((6, 6))
@@ -202,14 +203,39 @@ class Track:
             self.callsign = meas.callsign
         return None
 
-    def implied_speed_mps(self, meas: Measurement, n_sigma: float = 3.0) -> float:
-        """Horizontal speed needed to reach the measured position from the estimate at ``t_s``,
-        after taking ``n_sigma`` of both position uncertainties off the distance."""
-        dt = max(meas.t_s - self.t_s, 1e-3)
-        x, p, r = self.kf.x, self.kf.P, meas.pos_cov_m2
-        d = math.hypot(meas.pos_enu_m[0] - x[0], meas.pos_enu_m[1] - x[1])
-        slack = n_sigma * math.sqrt(p[0, 0] + p[1, 1] + r[0, 0] + r[1, 1])
-        return max(d - slack, 0.0) / dt
+    def note_report(self, gap_s: float, max_gap_s: float) -> None:
+        """Count a report that came ``gap_s`` after the previous one toward confirmation: the
+        run of reports starts again after a gap longer than ``max_gap_s``."""
+        self.run_length = self.run_length + 1 if gap_s <= max_gap_s else 1
+
+    def horizontal_prediction(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Horizontal position mean (2,) and covariance (2, 2) at vehicle time ``t_s`` with the
+        prediction model planning uses (the white q of predictions and the manoeuvre model, as
+        ``to_obstacle``), in closed form: it runs for every report (the gate)."""
+        dt = max(t_s - self.t_s, 0.0)
+        x, p = self.kf.x, self.kf.P
+        q = self.predict_accel_psd_m2ps3 * dt**3 / 3.0
+        if self.manoeuvre_sigma_mps > 0.0 and self.manoeuvre_tau_s > 0.0:
+            u = dt / self.manoeuvre_tau_s
+            q += 2.0 * (self.manoeuvre_sigma_mps * self.manoeuvre_tau_s) ** 2 * (
+                u - 1.0 + math.exp(-u)
+            )  # planner.obstacles.manoeuvre_variance, for one dt
+        s11 = p[0, 0] + 2 * dt * p[0, 3] + dt * dt * p[3, 3] + q
+        s22 = p[1, 1] + 2 * dt * p[1, 4] + dt * dt * p[4, 4] + q
+        s12 = p[0, 1] + dt * (p[0, 4] + p[1, 3]) + dt * dt * p[3, 4]
+        mean = np.array([x[0] + dt * x[3], x[1] + dt * x[4]])
+        return mean, np.array([[s11, s12], [s12, s22]])
+
+    def gate_d2(self, meas: Measurement) -> float:
+        """Squared Mahalanobis distance of the measurement's horizontal position from the
+        track's prediction to its time (``horizontal_prediction``, the model planning uses)
+        with the report's covariance added. The gate asks whether the aircraft could be there,
+        which is what that model is calibrated for on real traffic (README)."""
+        mean, cov = self.horizontal_prediction(meas.t_s)
+        cov = cov + meas.pos_cov_m2[:2, :2]
+        de, dn = meas.pos_enu_m[0] - mean[0], meas.pos_enu_m[1] - mean[1]
+        det = cov[0, 0] * cov[1, 1] - cov[0, 1] ** 2
+        return (cov[1, 1] * de * de - 2 * cov[0, 1] * de * dn + cov[0, 0] * dn * dn) / det
 
     def predict(self, t_s: float) -> TrackPrediction:
         """Mean and covariance at vehicle time ``t_s`` without changing the track (no

@@ -14,6 +14,12 @@ SPEC is comma-separated ``key=value``. Keys (probabilities in [0, 1], per MAVLin
   mission upload (1-based) has half of its items: an upload cut off half way, in flight.
 - ``stall_upload=1``: the first mission upload stops requesting items half way, so the flavour's
   own timeout ends it (ArduPilot: ACK 15 after 8 s; PX4: "Operation timeout" after 5 s).
+- ``flood=RATE:RADIUS_M``: RATE valid-looking ADSB_VEHICLE per sim second, each from a new ICAO
+  address (never repeated) and each sent once, at a random place within RADIUS_M of the ownship
+  (``sitl_tests/sim/hostile.py``).
+- ``spoof=ICAO:START_S:OFFSET_M``: from traffic time START_S on, every report of the traffic
+  file's ICAO address is followed, half a report interval later, by a spoofed one for the same
+  address OFFSET_M east of it (a second transmitter; the aircraft goes on reporting; repeatable).
 
 Every random draw comes from one ``numpy.random.Generator`` seeded with ``--seed``, so a failing
 run is replayed by running it again with the same seed and the same client behaviour.
@@ -53,6 +59,8 @@ class FaultSpec:
     reject_upload: bool = False
     stall_upload: bool = False
     cut_upload: tuple[int, float] | None = None  # (N-th upload, outage sim seconds)
+    flood: tuple[float, float] | None = None  # (new addresses per sim second, radius m)
+    spoofs: list[tuple[int, float, float]] = field(default_factory=list)  # (icao, start, offset)
 
     def in_outage(self, t_sim_s: float) -> bool:
         """True while a scheduled outage cuts the link."""
@@ -70,6 +78,8 @@ KNOWN_KEYS = (
         "cut_upload",
         "reject_upload",
         "stall_upload",
+        "flood",
+        "spoof",
     ]
 )
 
@@ -116,6 +126,26 @@ def parse_faults(spec: str | None) -> FaultSpec:
             if nth < 1 or nth != int(nth):
                 raise ValueError(f"--faults: key 'cut_upload' needs a whole N >= 1, got {text!r}")
             faults.cut_upload = (int(nth), _number(key, pieces[1], spec))
+            continue
+        if key == "flood":
+            pieces = text.split(":")
+            if len(pieces) != 2:
+                raise ValueError(f"--faults: key 'flood' needs RATE:RADIUS_M, got {text!r}")
+            faults.flood = (_number(key, pieces[0], spec), _number(key, pieces[1], spec))
+            continue
+        if key == "spoof":
+            pieces = text.split(":")
+            try:
+                icao = int(pieces[0], 16)
+            except ValueError:
+                icao = -1
+            if len(pieces) != 3 or not 0 < icao <= 0xFFFFFF:
+                raise ValueError(
+                    f"--faults: key 'spoof' needs ICAO:START_S:OFFSET_M (ICAO hex), got {text!r}"
+                )
+            faults.spoofs.append(
+                (icao, _number(key, pieces[1], spec), _number(key, pieces[2], spec))
+            )
             continue
         value = _number(key, text, spec)
         if key in ("reject_upload", "stall_upload"):

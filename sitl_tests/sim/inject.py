@@ -148,9 +148,8 @@ class Injector:
             if intr.kind == "mavlink" and t >= intr.next_heartbeat_s:
                 intr.next_heartbeat_s += 1.0
                 self._send_as(intr.sysid, self.conn.mav.heartbeat_encode(2, 0, 0x59, 0, 4))
-            if t < intr.next_report_s:
+            if not intr.report_due(t):
                 continue
-            intr.next_report_s += 1.0 / intr.rate_hz
             if intr.kind == "adsb":
                 r = tr.adsb_report(intr, t, self.rng, self._enu_to_lla)
                 self.conn.mav.adsb_vehicle_send(

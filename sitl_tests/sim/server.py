@@ -31,6 +31,7 @@ from sitl_tests.sim import traffic as tr
 from sitl_tests.sim.commands import Commands
 from sitl_tests.sim.faults import FaultChannel, FaultSpec, parse_faults
 from sitl_tests.sim.flavors import FLAVORS, MAV_TYPE_QUADROTOR, PROTOCOL_ITEM_TIMEOUT_S
+from sitl_tests.sim.hostile import Flood, spoofed
 from sitl_tests.sim.link import ClientKey, Encoder, Link
 from sitl_tests.sim.mission_server import MissionServer
 from sitl_tests.sim.params import Params
@@ -185,6 +186,8 @@ class Sim:
             self.flavor, self.vehicle, self.server, self.streams, self.telemetry, self.send
         )
         self.params = Params(self.vehicle)
+        rng_hostile = np.random.default_rng(rng.integers(2**63))
+        self.flood = None if faults.flood is None else Flood(*faults.flood, rng_hostile)
         self.traffic = tr.Traffic([])
         if args.traffic:
             self.traffic = tr.load_traffic(args.traffic, self.vehicle.lla_to_enu)
@@ -196,6 +199,7 @@ class Sim:
         self.steps = 0
         self.fix_announced = False
         self.adsb_last_sent: dict[str, float] = {}
+        self.spoofs_due: list[tuple[float, dict]] = []  # (sim time, report): the spoofer's
         self.stop = False
 
     # ---- sending ----------------------------------------------------------------------------
@@ -292,6 +296,11 @@ class Sim:
             if msg is not None:
                 self.send(msg)
         self._traffic_reports()
+        if self.flood is not None and self.commands.adsb_enabled:
+            for report in self.flood.reports(self.t_s, self.vehicle.pos, self.vehicle.enu_to_lla):
+                self._send_adsb(report)
+        while self.spoofs_due and self.spoofs_due[0][0] <= self.t_s + 1e-9:
+            self._send_adsb(self.spoofs_due.pop(0)[1])
         if self.truth is not None and self.steps % TRUTH_EVERY_STEPS == 0:
             self._write_truth()
         self._drain_events()
@@ -346,9 +355,8 @@ class Sim:
                 intr.next_heartbeat_s += 1.0
                 hb = mavlink2.MAVLink_heartbeat_message(MAV_TYPE_QUADROTOR, 0, 0x59, 0, 4, 3)
                 self.send(hb, sysid=intr.sysid)
-            if t < intr.next_report_s:
+            if not intr.report_due(t):
                 continue
-            intr.next_report_s += 1.0 / intr.rate_hz
             if intr.kind == "adsb":
                 self._adsb(intr, t)
             else:
@@ -364,6 +372,15 @@ class Sim:
             return
         r = tr.adsb_report(intr, t, self.rng_traffic, self.vehicle.enu_to_lla)
         self.adsb_last_sent[intr.ident] = t
+        self._send_adsb(r)
+        for icao, start_s, offset_m in self.faults.spoofs:
+            if icao == intr.icao and t >= start_s:
+                v = self.vehicle
+                fake = spoofed(r, offset_m, v.lla_to_enu, v.enu_to_lla)
+                self.spoofs_due.append((self.t_s + 0.5 / intr.rate_hz, fake))
+
+    def _send_adsb(self, r: dict) -> None:
+        """Send ADSB_VEHICLE field values (``traffic.adsb_report``'s keys)."""
         self.send(
             mavlink2.MAVLink_adsb_vehicle_message(
                 r["ICAO_address"],

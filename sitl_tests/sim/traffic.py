@@ -21,6 +21,12 @@ Reports:
   0.02) it repeats the previous report's position with tslc = its age in whole seconds.
 - ``mavlink``: HEARTBEAT at 1 Hz and GLOBAL_POSITION_INT at ``rate_hz`` from the intruder's own
   ``sysid`` (compid 1), with ``pos_noise_m`` / ``alt_noise_m`` / ``vel_noise_mps`` noise.
+- ``replay``: a recorded aircraft (``recording``: a file in tests/data/adsb/'s format, the path
+  relative to the traffic file), its reports from ``from_s`` to ``to_s`` of the recording sent
+  as ADSB_VEHICLE at their recorded times and with their recorded values (no noise added: the
+  recording is real reports), the trajectory moved so that its first report is at
+  ``start_enu_m`` / ``start_lla`` and ``start_s`` (``icao``, ``callsign``, ``emitter_type``
+  override the recording's). Its truth is the recorded positions, interpolated.
 """
 
 from __future__ import annotations
@@ -31,6 +37,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from sitl_tests.sim.recording import load_recording
 
 ADSB_FLAGS_ALL = 0x1FF
 ADSB_VELOCITY_FLAGS = 0x04 | 0x08 | 0x80  # VALID_HEADING | VALID_VELOCITY | VERT_VELOCITY_VALID
@@ -53,7 +61,27 @@ _KEYS = {
     "adsb": _MOTION_KEYS
     | {"icao", "callsign", "emitter_type", "flags_dropout", "stale_prob", "kind", "squawk"},
     "mavlink": _MOTION_KEYS | {"sysid", "kind"},
-}
+    "replay": {"kind", "recording", "from_s", "to_s", "start_enu_m", "start_lla", "start_s",
+               "icao", "callsign", "emitter_type"},
+}  # fmt: skip
+
+
+@dataclass
+class ReplayTrack:
+    """A recording placed near home: report times (traffic s), ENU positions (m from home) and
+    reported velocities (ENU m/s, NaN where not reported)."""
+
+    times_s: np.ndarray
+    pos: np.ndarray
+    vel: np.ndarray
+    next_k: int = 0
+
+    def state_at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Position and velocity interpolated between the reports."""
+        pos = np.array([np.interp(t_s, self.times_s, self.pos[:, i]) for i in range(3)])
+        vel = np.array([np.interp(t_s, self.times_s, np.nan_to_num(self.vel[:, i]))
+                        for i in range(3)])  # fmt: skip
+        return pos, vel
 
 
 @dataclass
@@ -89,9 +117,23 @@ class Intruder:
     next_report_s: float = 0.0
     next_heartbeat_s: float = 0.0
     last_report: dict | None = None
+    replay: ReplayTrack | None = None
 
     def active(self, t_s: float) -> bool:
         return t_s >= self.start_s and (self.stop_s is None or t_s < self.stop_s)
+
+    def report_due(self, t_s: float) -> bool:
+        """True (and the schedule moved on) when a report is due at traffic time ``t_s``."""
+        if t_s < self.next_report_s:
+            return False
+        if self.replay is None:
+            self.next_report_s += 1.0 / self.rate_hz
+        else:
+            self.replay.next_k += 1
+            k = self.replay.next_k
+            times = self.replay.times_s
+            self.next_report_s = float(times[k]) if k < len(times) else math.inf
+        return True
 
     def turn_rate_rps(self, t_s: float) -> float:
         for turn in self.turns:
@@ -101,6 +143,9 @@ class Intruder:
 
     def step(self, t_s: float, dt: float, rng: np.random.Generator) -> None:
         """Advance the true state from ``t_s`` by ``dt`` sim seconds."""
+        if self.replay is not None:
+            self.pos, self.vel = self.replay.state_at(t_s + dt)
+            return
         omega = self.turn_rate_rps(t_s)
         v_old = self.vel.copy()
         if omega:
@@ -182,7 +227,7 @@ def load_traffic(path: str | Path, lla_to_enu) -> Traffic:
             raise ValueError(f"{where}: must be an object")
         kind = d.get("kind")
         if kind not in _KEYS:
-            raise ValueError(f"{where}: 'kind' must be 'adsb' or 'mavlink', got {kind!r}")
+            raise ValueError(f"{where}: 'kind' must be 'adsb', 'mavlink' or 'replay', got {kind!r}")
         unknown = set(d) - _KEYS[kind]
         if unknown:
             raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}")
@@ -195,6 +240,13 @@ def load_traffic(path: str | Path, lla_to_enu) -> Traffic:
             if not (-90 <= lat <= 90 and -180 <= lon <= 180):
                 raise ValueError(f"{where}: 'start_lla' latitude/longitude out of range")
             pos = lla_to_enu(lat, lon, alt)
+        if kind == "replay":
+            intruder = _replay_intruder(d, pos, path.parent, where)
+            if intruder.ident in seen:
+                raise ValueError(f"{where}: duplicate id {intruder.ident}")
+            seen.add(intruder.ident)
+            out.append(intruder)
+            continue
         vel = _vector(d.get("vel_enu_mps", [0, 0, 0]), "vel_enu_mps", where)
         turns = []
         for j, t in enumerate(d.get("turns", []) or []):
@@ -258,14 +310,91 @@ def load_traffic(path: str | Path, lla_to_enu) -> Traffic:
     return Traffic(out, from_takeoff=times_from == "takeoff")
 
 
+def _replay_intruder(d: dict, start: np.ndarray, folder: Path, where: str) -> Intruder:
+    """A ``replay`` intruder (module docstring): the recording placed at ``start``."""
+    if not isinstance(d.get("recording"), str):
+        raise ValueError(f"{where}: 'recording' must be the path of a recording file")
+    try:
+        rec = load_recording(folder / d["recording"])
+        rec = rec.window(
+            _number(d, "from_s", 0.0, where),
+            None if d.get("to_s") is None else _number(d, "to_s", 0.0, where),
+        )
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+    start_s = _number(d, "start_s", 0.0, where)
+    times = start_s + rec.t_s
+    replay = ReplayTrack(times, start + rec.enu_m(), rec.vel_enu_mps())
+    icao = rec.icao
+    if "icao" in d:
+        try:
+            icao = int(str(d["icao"]), 16)
+        except ValueError:
+            raise ValueError(f"{where}: 'icao' must be hex like '4840D6'") from None
+    if not 0 < icao <= 0xFFFFFF:
+        raise ValueError(f"{where}: 'icao' must be 24-bit")
+    intruder = Intruder(
+        kind="adsb", ident=f"icao:{icao:06X}", pos=replay.pos[0].copy(),
+        vel=np.nan_to_num(replay.vel[0]), start_s=start_s, stop_s=float(times[-1]) + 1e-6,
+        icao=icao, callsign=str(d.get("callsign", rec.callsign))[:8],
+        emitter_type=int(_number(d, "emitter_type", rec.emitter_type, where)), replay=replay,
+    )  # fmt: skip
+    intruder.next_report_s = start_s
+    return intruder
+
+
 def heading_cdeg(vel_enu: np.ndarray) -> int:
     """Course over ground in centidegrees, 0..35999, clockwise from north."""
     deg = math.degrees(math.atan2(vel_enu[0], vel_enu[1])) % 360.0
     return int(round(deg * 100)) % 36000
 
 
+def adsb_fields(
+    icao: int,
+    lla: tuple[float, float, float],
+    vel_enu_mps: np.ndarray,
+    callsign: str,
+    emitter_type: int,
+    flags: int = ADSB_FLAGS_ALL,
+    squawk: int = 1200,
+) -> dict:
+    """ADSB_VEHICLE field values (wire units) of a report at WGS84 ``lla`` (degrees, metres
+    AMSL, geometric) with ENU velocity ``vel_enu_mps``; fields whose validity flag is clear
+    are zero."""
+    lat, lon, alt = lla
+    vel = np.nan_to_num(np.asarray(vel_enu_mps, dtype=float))
+    has_vel = flags & ADSB_VELOCITY_FLAGS & ~0x80
+    return {
+        "ICAO_address": icao,
+        "lat": int(round(lat * 1e7)),
+        "lon": int(round(lon * 1e7)),
+        "altitude_type": ADSB_ALTITUDE_GEOMETRIC,
+        "altitude": int(round(alt * 1000)),
+        "heading": heading_cdeg(vel) if has_vel else 0,
+        "hor_velocity": min(int(round(math.hypot(vel[0], vel[1]) * 100)), 65535) if has_vel else 0,
+        "ver_velocity": max(-32768, min(32767, int(round(vel[2] * 100)))) if flags & 0x80 else 0,
+        "callsign": callsign.encode("ascii", "replace"),
+        "emitter_type": emitter_type,
+        "tslc": 1,
+        "flags": flags,
+        "squawk": squawk,
+    }
+
+
 def adsb_report(intr: Intruder, t_s: float, rng: np.random.Generator, enu_to_lla) -> dict:
     """Field values of one ADSB_VEHICLE report of ``intr`` at ``t_s`` (see module docstring)."""
+    if intr.replay is not None:
+        # The recorded report just due (``Intruder.report_due`` moved past it), as recorded.
+        k = intr.replay.next_k - 1
+        vel = intr.replay.vel[k]
+        flags = ADSB_FLAGS_ALL
+        if not np.all(np.isfinite(vel[:2])):
+            flags &= ~(0x04 | 0x08)  # VALID_HEADING | VALID_VELOCITY
+        if not np.isfinite(vel[2]):
+            flags &= ~0x80  # VERTICAL_VELOCITY_VALID
+        lla = enu_to_lla(intr.replay.pos[k])
+        return adsb_fields(intr.icao, lla, vel, intr.callsign, intr.emitter_type, flags,
+                           intr.squawk) | {"_t_s": t_s}  # fmt: skip
     if intr.last_report is not None and rng.random() < intr.stale_prob:
         stale = dict(intr.last_report)
         stale["tslc"] = max(2, int(round(t_s - stale["_t_s"])))
@@ -274,30 +403,11 @@ def adsb_report(intr: Intruder, t_s: float, rng: np.random.Generator, enu_to_lla
     noise_v = rng.normal(0.0, intr.alt_noise_m) if intr.alt_noise_m else 0.0
     pos = intr.pos + np.array([noise_h[0], noise_h[1], noise_v])
     vel = intr.vel + (rng.normal(0.0, intr.vel_noise_mps, 3) if intr.vel_noise_mps else 0.0)
-    lat, lon, alt = enu_to_lla(pos)
     flags = ADSB_FLAGS_ALL
-    hor = int(round(math.hypot(vel[0], vel[1]) * 100))
-    ver = int(round(vel[2] * 100))
-    hdg = heading_cdeg(vel)
     if rng.random() < intr.flags_dropout:
         flags &= ~ADSB_VELOCITY_FLAGS
-        hor = ver = hdg = 0
-    report = {
-        "ICAO_address": intr.icao,
-        "lat": int(round(lat * 1e7)),
-        "lon": int(round(lon * 1e7)),
-        "altitude_type": ADSB_ALTITUDE_GEOMETRIC,
-        "altitude": int(round(alt * 1000)),
-        "heading": hdg,
-        "hor_velocity": min(hor, 65535),
-        "ver_velocity": max(-32768, min(32767, ver)),
-        "callsign": intr.callsign.encode("ascii", "replace"),
-        "emitter_type": intr.emitter_type,
-        "tslc": 1,
-        "flags": flags,
-        "squawk": intr.squawk,
-        "_t_s": t_s,
-    }
+    report = adsb_fields(intr.icao, enu_to_lla(pos), vel, intr.callsign, intr.emitter_type,
+                         flags, intr.squawk) | {"_t_s": t_s}  # fmt: skip
     intr.last_report = report
     return report
 

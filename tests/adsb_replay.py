@@ -1,0 +1,190 @@
+"""Replay recorded ADS-B (tests/data/adsb/) through the intake and tracker, and score predictions.
+
+Real recordings have no ground truth, so each prediction is scored against a later report: the
+normalized innovation squared NIS = e^T (Sigma_pred + R)^-1 e, with e the horizontal difference
+between the report and the prediction made at an earlier report, Sigma_pred the prediction's
+position covariance and R the report's (the intake's noise for the emitter). For a consistent
+model NIS is chi-square with 2 degrees of freedom: mean 2, 1 % beyond 9.21.
+
+Horizons: "next" (the next report, 1-10 s on), and ``h`` seconds (the report nearest to t + h,
+within half the recording's median report interval, or 0.6 s). The predictions are the
+planner's: the confirmed track's obstacle from ``TrackManager.obstacles`` (the white-noise q
+of predictions plus the manoeuvre model), uncapped. A recording is cut at gaps longer than the
+tracker's ``delete_after_s`` (the track would have been deleted), and each piece gets a fresh
+tracker and an ENU frame at its first report.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from companion.config import IntakeConfig, TrackingConfig
+from companion.mavlink.clock import VehicleClock
+from companion.traffic.intake import TrafficIntake
+from companion.traffic.track_manager import TrackManager
+from planner.obstacles import manoeuvre_variance
+from sitl_tests.sim.recording import Recording, load_recording
+from tests.traffic_messages import adsb, global_position
+
+DATA = Path(__file__).resolve().parent / "data" / "adsb"
+CHI2_2_99 = 9.2103
+
+
+@dataclass
+class Samples:
+    """Prediction errors at one horizon: what NIS needs for any prediction model.
+
+    ``dt`` (n,) s from the track's state to the report; ``err`` (n, 2) report minus predicted
+    mean (ENU m); ``base`` (n, 2, 2) the propagated estimate covariance (F P F^T, no process
+    noise); ``r`` (n, 2, 2) the report's covariance."""
+
+    dt: np.ndarray
+    err: np.ndarray
+    base: np.ndarray
+    r: np.ndarray
+
+    def nis(self, accel_psd: float, sigma_mps: float, tau_s: float) -> np.ndarray:
+        """NIS of each sample for a prediction model (white q and OU manoeuvre, per axis)."""
+        extra = accel_psd * self.dt**3 / 3.0 + manoeuvre_variance(self.dt, sigma_mps, tau_s)
+        cov = self.base + self.r + extra[:, None, None] * np.eye(2)
+        return np.einsum("ni,ni->n", self.err, np.linalg.solve(cov, self.err[..., None])[..., 0])
+
+
+@dataclass
+class Replay:
+    """One replay's samples per horizon label, and the intake's outcome counts."""
+
+    samples: dict[str, Samples]
+    outcomes: dict[str, int] = field(default_factory=dict)
+
+    @staticmethod
+    def merge(replays: list[Replay]) -> Replay:
+        out: dict[str, list[Samples]] = defaultdict(list)
+        outcomes: dict[str, int] = defaultdict(int)
+        for rep in replays:
+            for label, smp in rep.samples.items():
+                out[label].append(smp)
+            for k, v in rep.outcomes.items():
+                outcomes[k] += v
+        return Replay(
+            {label: Samples(*(np.concatenate([getattr(x, f) for x in parts])
+                              for f in ("dt", "err", "base", "r")))
+             for label, parts in out.items()},
+            dict(outcomes),
+        )  # fmt: skip
+
+    @property
+    def gated_fraction(self) -> float:
+        n = sum(self.outcomes.values())
+        return self.outcomes.get("gate", 0) / n if n else 0.0
+
+
+def summary(nis: np.ndarray) -> tuple[int, float, float]:
+    """(n, mean NIS, fraction beyond the chi-square(2) 99 % point)."""
+    if nis.size == 0:
+        return 0, float("nan"), float("nan")
+    return nis.size, float(nis.mean()), float(np.mean(nis > CHI2_2_99))
+
+
+def recordings() -> list[Recording]:
+    return [load_recording(p) for p in sorted(DATA.glob("*.json.gz"))]
+
+
+def replay(
+    rec: Recording,
+    tracking: TrackingConfig,
+    intake: IntakeConfig | None = None,
+    horizons_s: tuple[float, ...] = (10.0, 15.0, 30.0),
+) -> Replay:
+    """Replay one recording (see the module docstring)."""
+    tracking = dataclasses.replace(tracking, set_aside_prob=0.0)
+    parts = [
+        _replay_segment(seg, tracking, intake or IntakeConfig(), horizons_s)
+        for seg in rec.segments(tracking.delete_after_s)
+        if len(seg) >= 4
+    ]
+    return Replay.merge(parts)
+
+
+def intake_for(
+    seg: Recording, tracking: TrackingConfig, intake_cfg: IntakeConfig | None = None
+) -> TrafficIntake:
+    """An intake and tracker with the ENU frame at the segment's first report, and an ownship
+    10 km north of it at its altitude (never an echo)."""
+    ref = (float(seg.lat_deg[0]), float(seg.lon_deg[0]), float(_altitudes(seg)[0]))
+    cfg = dataclasses.replace(intake_cfg or IntakeConfig(), reference=",".join(map(str, ref)))
+    intake = TrafficIntake(cfg, TrackManager(tracking), VehicleClock(), ownship_sysid=1)
+    intake.handle(global_position(1, 0, ref[0] + 0.09, ref[1], ref[2]), 0.0)
+    return intake
+
+
+def report(seg: Recording, k: int, east_offset_m: float = 0.0):
+    """Report ``k`` as the ADSB_VEHICLE message a receiver gives, optionally moved east."""
+    has_vel = np.isfinite(seg.gs_mps[k]) and np.isfinite(seg.track_deg[k])
+    lat = float(seg.lat_deg[k])
+    dlon = np.degrees(east_offset_m / (6_371_000.0 * np.cos(np.radians(lat))))
+    return adsb(
+        icao=seg.icao,
+        lat_deg=lat,
+        lon_deg=float(seg.lon_deg[k]) + dlon,
+        alt_m=float(_altitudes(seg)[k]),
+        heading_deg=float(seg.track_deg[k]) if has_vel else 0.0,
+        speed_mps=min(float(seg.gs_mps[k]), 650.0) if has_vel else 0.0,
+        vz_mps=float(np.nan_to_num(seg.vrate_mps[k])),
+        flags=0x1FF if has_vel else 0x1FF & ~(0x04 | 0x08 | 0x80),
+        tslc=1,
+        emitter=seg.emitter_type,
+        altitude_type=1 if np.isfinite(seg.alt_m).all() else 0,
+    )
+
+
+def _altitudes(seg: Recording) -> np.ndarray:
+    fill = float(np.nanmean(seg.alt_m)) if np.isfinite(seg.alt_m).any() else 0.0
+    return np.nan_to_num(seg.alt_m, nan=fill)
+
+
+def _replay_segment(
+    seg: Recording, tracking: TrackingConfig, intake_cfg: IntakeConfig, horizons_s
+) -> Replay:
+    intake = intake_for(seg, tracking, intake_cfg)
+    manager = intake.manager
+    track_id = f"icao:{seg.icao:06X}"
+    pos = seg.enu_m()
+    r = intake.config.noise_for_emitter(seg.emitter_type).pos_sigma_m ** 2 * np.eye(2)
+    outcomes: dict[str, int] = defaultdict(int)
+    predictions = {}  # report index -> obstacle made just after it (confirmed track only)
+    t = seg.t_s + 1.0  # vehicle time of each report (> 0)
+    for k in range(len(seg)):
+        outcomes[intake.handle(report(seg, k), float(t[k]))] += 1
+        obstacles, _ = manager.obstacles(float(t[k]), 0.0, n_times=1)
+        for obs in obstacles:
+            if obs.name == track_id:
+                predictions[k] = obs
+    interval = float(np.median(np.diff(seg.t_s)))
+    tol = max(0.6, 0.5 * interval)
+    rows: dict[str, list] = defaultdict(list)
+    for j, obs in predictions.items():
+        targets = [("next", j + 1)] if j + 1 < len(seg) else []
+        for h in horizons_s:
+            k = int(np.argmin(np.abs(t - (t[j] + h))))
+            if k > j and abs(t[k] - t[j] - h) <= tol:
+                targets.append((f"{h:g}s", k))
+        bare = dataclasses.replace(obs, accel_psd=0.0, manoeuvre_sigma_mps=0.0)
+        for label, k in targets:
+            mean, cov = bare.predict(np.array([t[k] - t[j]]))
+            rows[label].append((t[k] - t[j] - obs.t0_s, pos[k, :2] - mean[0], cov[0]))
+    samples = {
+        label: Samples(
+            np.array([x[0] for x in got]),
+            np.array([x[1] for x in got]).reshape(-1, 2),
+            np.array([x[2] for x in got]).reshape(-1, 2, 2),
+            np.broadcast_to(r, (len(got), 2, 2)).copy(),
+        )
+        for label, got in rows.items()
+    }
+    return Replay(samples, dict(outcomes))

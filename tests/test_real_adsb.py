@@ -1,0 +1,90 @@
+"""The tracker on real ADS-B (tests/data/adsb/, from the ``traffic`` package's samples; NOTICE).
+
+Per kind of aircraft, the recordings are replayed through the intake and tracker with the
+default configuration (tests/adsb_replay.py) and every prediction is scored against the later
+report: at the next report, 10 s and 15 s ahead (up to the committed horizon the planner uses
+with the full covariance) no more than 1.5 % of reports fall outside the prediction's 99 %
+ellipse (the calibration, bench/adsb_consistency.py, left at most 1.0 %), the mean NIS is at
+most 2 (not over-confident), and the gate rejects at most 1 % of the real reports. The old
+white-noise model (q = 0.5 m^2/s^3 everywhere) fails the same check by a factor of 5 or more,
+which is what these recordings are for.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from companion.config import TrackingConfig
+from tests.adsb_replay import CHI2_2_99, Replay, intake_for, recordings, replay, report, summary
+
+KINDS = ("rotorcraft", "glider", "calibration", "airliner")
+CHECKED = ("next", "10s", "15s")
+
+
+def _replay_kind(kind: str, cfg: TrackingConfig) -> tuple[Replay, tuple[float, float, float]]:
+    recs = [r for r in recordings() if r.kind == kind]
+    assert recs, f"no {kind} recording in tests/data/adsb"
+    key = cfg.kind_of("adsb", recs[0].emitter_type)
+    q = cfg.predict_accel_psd_by_emitter.get(key, cfg.predict_accel_psd_m2ps3)
+    m = cfg.manoeuvre.get(key)
+    model = (q, m.sigma_mps, m.tau_s) if m else (q, 0.0, 0.0)
+    return Replay.merge([replay(r, cfg) for r in recs]), model
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_the_default_models_hold_real_traffic_up_to_the_committed_horizon(kind):
+    rep, model = _replay_kind(kind, TrackingConfig())
+    lines = [f"{kind}: gated {100 * rep.gated_fraction:.2f} % of {sum(rep.outcomes.values())}"]
+    for h in CHECKED:
+        n, mean, tail = summary(rep.samples[h].nis(*model))
+        lines.append(f"  {h}: n {n}, mean NIS {mean:.2f}, beyond 99 %: {100 * tail:.2f} %")
+        assert n >= 300
+    print("\n".join(lines))
+    for h in CHECKED:
+        n, mean, tail = summary(rep.samples[h].nis(*model))
+        assert tail <= 0.015, "\n".join(lines)
+        assert mean <= 2.0, "\n".join(lines)
+    assert rep.gated_fraction <= 0.01, "\n".join(lines)
+
+
+def test_the_white_noise_model_does_not():
+    cfg = TrackingConfig(predict_accel_psd_m2ps3=0.5, manoeuvre={}, accel_psd_by_emitter={},
+                         predict_accel_psd_by_emitter={})  # fmt: skip
+    for kind in ("rotorcraft", "glider"):
+        rep, model = _replay_kind(kind, cfg)
+        assert model == (0.5, 0.0, 0.0)
+        tail = np.mean(rep.samples["10s"].nis(*model) > CHI2_2_99)
+        assert tail > 0.075, f"{kind}: {tail:.3f}"
+
+
+def test_a_spoofer_on_a_real_helicopter_is_gated_and_never_moves_its_track():
+    """A second transmitter claims a real helicopter's address (REGA over St. Gallen) 1.5 km
+    east of it, half a report interval after each real report, for 200 reports. Every spoofed
+    report is gated and counted; the real reports go on updating the track (at most 1 %
+    gated), which stays within 3 sigma of them; the spoofer's own hypothesis (``#2``) is
+    confirmed 1.5 km east (an obstacle too: nothing tells which transmitter is the aircraft)."""
+    (rec,) = [r for r in recordings() if r.name == "ambulances_rega_sg"]
+    seg = max(rec.segments(TrackingConfig().delete_after_s), key=len)
+    intake = intake_for(seg, TrackingConfig())
+    tid = f"icao:{seg.icao:06X}"
+    pos = seg.enu_m()
+    t = seg.t_s + 1.0
+    spoofed, real_out, nis = [], [], []
+    for k in range(300):
+        real_out.append(intake.handle(report(seg, k), float(t[k])))
+        if k >= 100:
+            track = intake.manager.get(tid)
+            err = pos[k, :2] - track.state[:2]
+            nis.append(float(err @ np.linalg.solve(track.state_cov[:2, :2], err)))
+            dt = 0.5 * (t[k + 1] - t[k])
+            spoofed.append(intake.handle(report(seg, k, east_offset_m=1500.0), float(t[k] + dt)))
+    assert spoofed == ["gate"] * 200
+    assert intake.counters.dropped["gate"] >= 200
+    assert real_out[100:].count("gate") <= 2
+    inside = np.mean(np.array(nis) <= 11.83)  # chi-square(2) 99.73 %
+    assert inside >= 0.97, inside
+    fake = intake.manager.get(tid + "#2")
+    assert fake is not None and fake.confirmed
+    offset = fake.state[:2] - pos[299, :2]
+    assert abs(offset[0] - 1500.0) < 100.0 and abs(offset[1]) < 100.0, offset
