@@ -217,8 +217,10 @@ class Track:
         q = self.predict_accel_psd_m2ps3 * dt**3 / 3.0
         if self.manoeuvre_sigma_mps > 0.0 and self.manoeuvre_tau_s > 0.0:
             u = dt / self.manoeuvre_tau_s
-            q += 2.0 * (self.manoeuvre_sigma_mps * self.manoeuvre_tau_s) ** 2 * (
-                u - 1.0 + math.exp(-u)
+            q += (
+                2.0
+                * (self.manoeuvre_sigma_mps * self.manoeuvre_tau_s) ** 2
+                * (u - 1.0 + math.exp(-u))
             )  # planner.obstacles.manoeuvre_variance, for one dt
         s11 = p[0, 0] + 2 * dt * p[0, 3] + dt * dt * p[3, 3] + q
         s22 = p[1, 1] + 2 * dt * p[1, 4] + dt * dt * p[4, 4] + q
