@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.apps.demo import DEFAULT_HOME, SimProcess
+from companion.apps.demo import DEFAULT_HOME, start_sim
 from companion.config import CompanionConfig
 from companion.geodesy import EnuFrame
 from companion.guidance.events import event_json
@@ -80,7 +80,7 @@ def replan_latencies(
 ) -> tuple[list[float], dict]:
     (workdir / "traffic.json").write_text(json.dumps(traffic()))
     home = ",".join(str(x) for x in DEFAULT_HOME)
-    sim = SimProcess(
+    sim, port = start_sim(
         [
             "--flavor",
             "ardupilot",
@@ -99,7 +99,7 @@ def replan_latencies(
         # The bench's intruders fly straight lines: predict them with a small q (m^2/s^3).
         cfg = replace(
             cfg,
-            link=replace(cfg.link, connect=f"udpout:127.0.0.1:{sim.port}"),
+            link=replace(cfg.link, connect=f"udpout:127.0.0.1:{port}"),
             tracking=replace(cfg.tracking, predict_accel_psd_m2ps3=PREDICT_Q),
             loop=replace(cfg.loop, fly=True, max_duration_s=600.0 / speedup + 20),
             planning=replace(cfg.planning, seed=1000 * seed),
@@ -112,14 +112,13 @@ def replan_latencies(
             Path(events_file).write_text("".join(event_json(e) + "\n" for e in events))
     finally:
         sim.stop()
-    uploads = [e for e in events if e["event"] == "upload"]
     replans = [e for e in events if e["event"] == "replan"]
     info = {
         "replans": stats.replans,
         "reached_goal": stats.reached_goal,
         "no_path": stats.no_path,
         "waits_s": [round(e["wait_s"], 1) for e in replans],
-        "trigger_to_ack_ms": [round(u["trigger_to_ack_ms"], 1) for u in uploads[1:]],
+        "trigger_to_ack_ms": [round(e["since_trigger_ms"], 1) for e in replans],
     }
     latencies = list(zip(stats.report_to_ack_ms, stats.report_to_ack_attempts, strict=True))
     return latencies, info
@@ -132,11 +131,11 @@ def upload_times(n_uploads: int, workdir: Path) -> tuple[list[float], list[float
     from sitl_tests.mav_client import Client, waypoint_items
 
     home = ",".join(str(x) for x in DEFAULT_HOME)
-    sim = SimProcess(["--flavor", "ardupilot", f"--home={home}"], workdir)
+    sim, port = start_sim(["--flavor", "ardupilot", f"--home={home}"], workdir)
     ours, ref = [], []
     try:
         cfg = CompanionConfig()
-        link = MavLink(replace(cfg.link, connect=f"udpout:127.0.0.1:{sim.port}")).open().start()
+        link = MavLink(replace(cfg.link, connect=f"udpout:127.0.0.1:{port}")).open().start()
         link.wait_autopilot(10.0)
         path = np.column_stack([np.linspace(0, 500, 27), np.linspace(0, 800, 27)])
         mission = build_mission(
@@ -147,7 +146,7 @@ def upload_times(n_uploads: int, workdir: Path) -> tuple[list[float], list[float
         for _ in range(n_uploads):
             ours.append(1e3 * client.upload(mission.items).duration_s)
         link.close()
-        plain = Client(sim.port)
+        plain = Client(port)
         plain.connect()
         items = waypoint_items(DEFAULT_HOME, 30)
         for _ in range(n_uploads):

@@ -269,6 +269,20 @@ class PlanningConfig:
     plan_risk_fraction: float = 0.5
     """Routes are planned at this fraction of Delta (larger risk domains), so a fresh route keeps
     a margin and small prediction updates do not make it fail at once (replan hysteresis)."""
+    fence_file: str | None = None
+    """GeoJSON fence (WGS84; companion/airspace.py) for a vehicle that keeps none; its zones
+    are added to the vehicle's own."""
+    read_fence: bool = True
+    """Download the vehicle's fence (mission type FENCE) at start and plan inside it."""
+    fence_margin_m: float = 10.0
+    """Routes keep this far (m) from every fence boundary when planned, half of it when
+    checked: the autopilot's fence margin (ArduPilot FENCE_MARGIN, 2 m by default) plus the
+    expected path deviation."""
+    plan_margin_m: float = 10.0
+    """Routes are planned this much farther (m) from every risk domain than the check asks:
+    with plan_risk_fraction, the margin that keeps a fresh route passing its checks while
+    the next reports move the predictions by a few metres (a smaller risk alone moves the
+    ellipse's edge by about 3 % of its size)."""
     protected_radius_m: float = 50.0
     """Horizontal separation that counts as a loss of separation (the obstacles' radius r)."""
     committed_horizon_s: float | None = 15.0
@@ -278,6 +292,10 @@ class PlanningConfig:
     check can change its route: the monitor period and report interval (about 1 s), the replan
     latency (under 1 s), and the braking to a hold (about 4 s at 10 m/s). None: no cap."""
     cruise_speed_mps: float = 10.0
+    length_weight: float = 1.0
+    """Route cost: flight time + length_weight x (distance / cruise speed). 1 weighs a second
+    of delay and a second's worth of extra distance alike, so a route lets traffic pass by
+    slowing or hovering rather than by flying a detour to lose time."""
     alt_rel_m: float = 30.0
     """Route altitude relative to home (m)."""
     goal_radius_m: float = 5.0
@@ -452,6 +470,9 @@ def validate(cfg: CompanionConfig, where: str = "config") -> None:
         positive[f"{name}.alt_sigma_m"] = noise.alt_sigma_m
         positive[f"{name}.vel_sigma_mps"] = noise.vel_sigma_mps
     non_negative = {
+        "planning.length_weight": cfg.planning.length_weight,
+        "planning.plan_margin_m": cfg.planning.plan_margin_m,
+        "planning.fence_margin_m": cfg.planning.fence_margin_m,
         "intake.max_tslc_s": intake.max_tslc_s,
         "intake.tslc_fresh_s": intake.tslc_fresh_s,
         "intake.tslc_growth_mps": intake.tslc_growth_mps,

@@ -12,6 +12,30 @@ obstacle of radius r means |x - X| <= r for the obstacle's true position X ~ N(m
 point within r of x lies outside the risk domain D (equivalently dist(x, D) > r), then the event
 |x - X| <= r implies X is in the disk B(x, r), which is disjoint from D, so X lies outside D; hence
 P(collision) <= P(X not in D) = alpha. The same holds for each point of a path at each time step.
+
+The guarantee for a companion that replans (ccrrt's statement; the README's "The guarantee").
+A route is a timed path x(t) (planner/timing.py: a speed on each leg, a hover at a vertex),
+checked against obstacles N(mu_i(t), Sigma_i(t)) predicted by the tracker from its reports:
+
+1. Committed horizon. For every t in [t0, t0 + T_c], t0 the plan's epoch and T_c what the
+   vehicle flies before the next checks can change its route (monitor period, report interval,
+   replan latency, braking to a hold), P(|x(t) - X_i(t)| <= r for some i) <= sum_i alpha_i =
+   Delta, with the full predicted covariance (Eq. 11 at each instant, not over the whole path:
+   the paper's bound is per time step).
+2. Beyond T_c the route is checked against Sigma_i frozen at its value at t0 + T_c
+   (``GaussianObstacle.cov_cap_s``). That is a nominal check, not a probability bound: it keeps
+   the route clear of where the traffic is going, and it is re-checked with fresh reports
+   (every report and every monitor tick) before any of it enters a committed horizon.
+3. Contingency. When a re-check fails, the vehicle is sent to hold at a point P ahead whose
+   approach and a hover there (the companion's ``loop.hold_check_s``, 30 s) pass the check; a
+   replan departs from P. So the committed part
+   always ends where a checked contingency exists (or the vehicle stops where it is, or RTLs,
+   when even that is unsafe), and the vehicle never flies an unchecked mission.
+
+The bound holds under the predictions' model; how far real traffic follows it is measured
+(README: motion models on real ADS-B, NIS per kind up to T_c), and end to end by Monte Carlo
+(``bench/campaign.py``: the loss-of-separation rate per instant and per flight with their
+intervals). A whole flight spans many plans: its loss rate is not bounded by Delta.
 """
 
 from __future__ import annotations

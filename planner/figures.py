@@ -32,6 +32,24 @@ def ellipse_outline(mean: np.ndarray, shape: np.ndarray, radius: float = 0.0, n:
     return pts
 
 
+def draw_zones(ax, zones) -> None:
+    """Exclusion zones hatched grey, inclusion zones outlined in blue (ENU m)."""
+    seen: set[str] = set()
+    for z in zones:
+        if z.polygon is not None:
+            ring = np.vstack([z.polygon, z.polygon[:1]])
+        else:
+            th = np.linspace(0.0, 2.0 * np.pi, 200)
+            ring = z.center + z.radius_m * np.column_stack([np.cos(th), np.sin(th)])
+        label = None if z.kind in seen else f"{z.kind} zone"
+        seen.add(z.kind)
+        if z.kind == "exclusion":
+            ax.fill(ring[:, 0], ring[:, 1], facecolor="0.6", edgecolor="0.3", hatch="//",
+                    alpha=0.6, label=label)  # fmt: skip
+        else:
+            ax.plot(ring[:, 0], ring[:, 1], color="tab:blue", lw=1.5, label=label)
+
+
 def draw_scenario(ax, scenario: Scenario, t_s: float = 0.0) -> None:
     """Risk ellipses (at time t_s for moving obstacles), start, goal region, bounds."""
     for i, (obs, k) in enumerate(zip(scenario.obstacles, scenario.thresholds, strict=True)):
@@ -51,6 +69,7 @@ def draw_scenario(ax, scenario: Scenario, t_s: float = 0.0) -> None:
                 label="grown by radius" if i == 0 else None,
             )
         ax.plot(*mean, "x", color="darkred", ms=5)
+    draw_zones(ax, scenario.zones)
     goal = plt.Circle(
         scenario.goal, scenario.goal_radius, color="tab:green", alpha=0.4, label="goal region"
     )

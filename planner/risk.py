@@ -30,6 +30,11 @@ from numba import njit
 from planner.geometry import point_ellipse_distance, segment_hits
 from planner.obstacles import Obstacle
 from planner.scenario import Scenario
+from planner.zones import Zone, zone_arrays, zones_segment_ok
+
+# The risk bundle (``RiskChecker.arrays``): the only thing the searches hold of the risk model,
+# passed back to ``motion_free`` and ``motion_penalty`` unopened.
+R_ST_CEN, R_ST_SHP, R_ST_RAD, R_MV_CEN, R_MV_SHP, R_MV_RAD, R_DT, R_ZONES = range(8)
 
 
 @njit(cache=True, nogil=True)
@@ -158,6 +163,29 @@ def clearance_penalty(
     return total
 
 
+@njit(cache=True, nogil=True)
+def motion_free(risk, ax: float, ay: float, bx: float, by: float, ta: float, tb: float) -> bool:
+    """The straight motion a (at ta) -> b (at tb) is clear of every grown risk domain (a == b:
+    a hover) and keeps to every deterministic zone (``planner.zones``). ``risk`` is the bundle
+    of ``RiskChecker.arrays``."""
+    return zones_segment_ok(risk[R_ZONES], ax, ay, bx, by) and edge_free_arrays(
+        ax, ay, bx, by, ta, tb, risk[R_ST_CEN], risk[R_ST_SHP], risk[R_ST_RAD], risk[R_MV_CEN],
+        risk[R_MV_SHP], risk[R_MV_RAD], risk[R_DT],
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def motion_penalty(
+    risk, ax: float, ay: float, bx: float, by: float, ta: float, tb: float, weight: float,
+    scale_m: float,
+) -> float:  # fmt: skip
+    """The Eq. 5 clearance penalty of the motion (s), ``clearance_penalty`` over the bundle."""
+    return clearance_penalty(
+        ax, ay, bx, by, ta, tb, risk[R_ST_CEN], risk[R_ST_SHP], risk[R_MV_CEN], risk[R_MV_SHP],
+        risk[R_DT], weight, scale_m,
+    )  # fmt: skip
+
+
 def _shape_entries(shapes: np.ndarray) -> np.ndarray:
     """(..., 2, 2) symmetric matrices -> (..., 3) as [s11, s12, s22]."""
     return np.stack([shapes[..., 0, 0], shapes[..., 0, 1], shapes[..., 1, 1]], axis=-1)
@@ -175,7 +203,8 @@ class RiskChecker:
     """Grown risk domains of a scenario's obstacles, as flat arrays the compiled search reads.
 
     ``st_*`` hold static obstacles (centre (B,2), shape [s11,s12,s22] (B,3) of k Sigma, radius
-    (B,)); ``mv_*`` hold moving ones per time step (B, J, ...). Times are on the planner clock (s).
+    (B,)); ``mv_*`` hold moving ones per time step (B, J, ...); ``zones`` the deterministic zones
+    (``planner.zones.zone_arrays``). Times are on the planner clock (s).
     """
 
     st_cen: np.ndarray
@@ -186,6 +215,7 @@ class RiskChecker:
     mv_rad: np.ndarray
     dt_s: float
     horizon_s: float
+    zones: tuple
 
     @classmethod
     def build(
@@ -194,6 +224,8 @@ class RiskChecker:
         thresholds: np.ndarray,
         dt_s: float = 0.5,
         horizon_s: float = 600.0,
+        zones: tuple[Zone, ...] | list[Zone] = (),
+        zone_margin_m: float = 0.0,
     ) -> RiskChecker:
         """Precompute the risk domains: static ones once, moving ones per step up to horizon."""
         if not dt_s > 0.0:
@@ -229,18 +261,22 @@ class RiskChecker:
             mv_rad,
             float(dt_s),
             float(n_steps * dt_s if moving else horizon_s),
+            zone_arrays(zones, zone_margin_m),
         )
 
     @classmethod
     def for_scenario(cls, scenario: Scenario, dt_s: float = 0.5, horizon_s: float = 600.0):
-        return cls.build(scenario.obstacles, scenario.thresholds, dt_s, horizon_s)
+        return cls.build(
+            scenario.obstacles, scenario.thresholds, dt_s, horizon_s, scenario.zones,
+            scenario.zone_margin_m,
+        )  # fmt: skip
 
     @property
     def has_moving(self) -> bool:
         return self.mv_cen.shape[0] > 0
 
     def arrays(self) -> tuple:
-        """The arrays in the order the compiled kernels take them."""
+        """The risk bundle (``R_*`` order) that ``motion_free`` and ``motion_penalty`` read."""
         return (
             self.st_cen,
             self.st_shp,
@@ -249,20 +285,21 @@ class RiskChecker:
             self.mv_shp,
             self.mv_rad,
             self.dt_s,
+            self.zones,
         )
 
     def edge_free(self, a: np.ndarray, b: np.ndarray, ta: float, tb: float) -> bool:
         """The straight motion a (at ta s) -> b (at tb s) is clear of every grown risk domain."""
         return bool(
-            edge_free_arrays(
+            motion_free(
+                self.arrays(),
                 float(a[0]),
                 float(a[1]),
                 float(b[0]),
                 float(b[1]),
                 float(ta),
                 float(tb),
-                *self.arrays(),
-            )
+            )  # fmt: skip
         )
 
     def path_free(self, points: np.ndarray, times_s: np.ndarray) -> tuple[bool, int]:

@@ -1,14 +1,15 @@
 """CC-RRT* and CC-RRT: the search driver, path extraction, re-validation and shortcutting.
 
 ``plan`` grows the compiled tree of ``planner.tree`` in chunks until the iteration count or the
-wall-clock budget runs out, whichever comes first, extracts the cheapest path into the goal region,
+wall-clock budget runs out, whichever comes first, extracts the cheapest path into the goal region
+as a timed path (``planner.timing``: where the vehicle is when, hovers and slower legs included),
 re-validates it leg by leg at the times it is flown (``RiskChecker.path_free``), and optionally
-shortcuts it (fewer, longer legs, each leg re-checked). A path that fails re-validation is never
-returned: the result is then "no path" with the reason.
+shortcuts it (fewer, longer legs, each new piece re-checked at its times). A path that fails
+re-validation is never returned: the result is then "no path" with the reason.
 
 Units: ENU metres, seconds on the planner clock (t = 0 at the start state), speed in m/s. The
-default vehicle model is a single integrator at the cruise speed, so each leg is straight and flown
-at constant speed; ``planner.kinodynamic`` has the double integrator.
+vehicle model is a single integrator: each leg is straight and flown at a constant speed of at
+most the cruise speed, and it may hover; ``planner.kinodynamic`` has the double integrator.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 from planner import tree as T
 from planner.risk import RiskChecker
 from planner.scenario import Scenario
+from planner.timing import path_length, path_times, position_at
 
 
 @dataclass(frozen=True)
@@ -36,7 +38,10 @@ class PlannerConfig:
     gamma: float | None = None  # RRT* Near constant; default from Karaman & Frazzoli's bound
     goal_bias: float = 0.05
     informed: bool = True  # informed sampling once a solution exists (RRT* only)
-    speed_mps: float = 1.0  # cruise speed: arrival time = path length / speed
+    speed_mps: float = 1.0  # cruise speed, the fastest a leg is flown
+    # Search cost: time to goal + penalty + length_weight x (distance flown / cruise speed), so
+    # that where time must be lost, hovering or slowing beats flying further (planner.tree).
+    length_weight: float = 1.0
     dt_s: float = 0.5  # time step of the moving-obstacle checks
     horizon_s: float | None = None  # prediction horizon; default 4 x diagonal / speed
     penalty_weight: float = 0.0  # Eq. 5 penalty weight (0: off)
@@ -76,6 +81,8 @@ class PlannerConfig:
             raise ValueError(f"eta must be > 0, got {self.eta}")
         if self.work_rate_hz is not None and not self.work_rate_hz > 0.0:
             raise ValueError(f"work_rate_hz must be > 0, got {self.work_rate_hz}")
+        if not self.length_weight >= 0.0:
+            raise ValueError(f"length_weight must be >= 0, got {self.length_weight}")
 
 
 class BudgetClock:
@@ -110,8 +117,10 @@ class PlanResult:
     """Outcome of one planning call. ``path`` and ``times_s`` are empty when infeasible."""
 
     feasible: bool
-    path: np.ndarray  # (N, 2) metres, start to a point in the goal region
-    times_s: np.ndarray  # (N,) arrival times on the planner clock
+    path: (
+        np.ndarray
+    )  # (N, 2) metres, start to a point in the goal region; a repeated point is a hover
+    times_s: np.ndarray  # (N,) times at the points on the planner clock (planner.timing)
     cost: float  # path length, m
     objective: float  # J of Eq. 5: time to goal + penalty, s
     iterations: int
@@ -145,6 +154,7 @@ class PlanResult:
         return {
             "feasible": self.feasible,
             "path": self.path.tolist(),
+            "times_s": self.times_s.tolist(),
             "cost": self.cost if self.feasible else None,
             "objective": self.objective if self.feasible else None,
             "iterations": self.iterations,
@@ -166,61 +176,43 @@ def default_gamma(scenario: Scenario) -> float:
     return 1.1 * 2.0 * math.sqrt(1.5) * math.sqrt(area / math.pi)
 
 
-def path_times(points: np.ndarray, speed_mps: float, t0_s: float = 0.0) -> np.ndarray:
-    """Arrival time (s) at each vertex flying the polyline at constant speed from t0_s."""
-    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    return t0_s + np.concatenate([[0.0], np.cumsum(seg)]) / speed_mps
-
-
-def path_length(points: np.ndarray) -> float:
-    return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum()) if len(points) > 1 else 0.0
-
-
 class _Search:
-    """Tree state arrays and the compiled kernel's arguments, for one planning call."""
+    """The tree's bundles (``planner.tree``) for one planning call."""
 
     def __init__(self, scenario: Scenario, cfg: PlannerConfig, checker: RiskChecker) -> None:
         self.scenario = scenario
         self.cfg = cfg
         self.checker = checker
         cap = int(min(cfg.max_nodes, cfg.iterations + 1))
-        self.lo = np.ascontiguousarray(scenario.bounds[:, 0], dtype=float)
-        self.hi = np.ascontiguousarray(scenario.bounds[:, 1], dtype=float)
-        self.pos = np.zeros((cap, 2))
-        self.parent = np.full(cap, -1, dtype=np.int64)
-        self.cost = np.zeros(cap)
-        self.length = np.zeros(cap)
-        self.child_head = np.full(cap, -1, dtype=np.int64)
-        self.sib_next = np.full(cap, -1, dtype=np.int64)
-        self.goals = np.zeros(cap, dtype=np.int64)
-        self.head = np.full(T.MAX_CELLS, -1, dtype=np.int64)
-        self.nxt = np.full(cap, -1, dtype=np.int64)
-        self.ints = np.zeros(8, dtype=np.int64)
-        self.ints[T.I_FIRST_ITER] = -1
-        self.flt = np.array([0.0, np.inf])
-        self.near_buf = np.zeros(4096, dtype=np.int64)
-        self.near_cost = np.zeros(4096)
-        self.stack = np.zeros(cap, dtype=np.int64)
-        self.buf_node = np.zeros(cap, dtype=np.int64)
-        self.buf_cost = np.zeros(cap)
-        self.buf_len = np.zeros(cap)
-        self.pos[0] = scenario.start
-        self.ints[T.I_NODES] = 1
+        lo = scenario.bounds[:, 0]
+        hi = scenario.bounds[:, 1]
         self.eta = cfg.eta or default_eta(scenario)
-        self.gamma = cfg.gamma or default_gamma(scenario)
-        T._rebuild_grid(
-            self.pos, self.ints, self.flt, self.lo, self.hi, self.head, self.nxt, self.eta
-        )
+        self.prob = T.problem_bundle(
+            lo, hi, scenario.start, scenario.goal, scenario.goal_radius, cfg.goal_bias, self.eta,
+            cfg.gamma or default_gamma(scenario), cfg.speed_mps, cfg.penalty_weight,
+            cfg.penalty_scale_m, cfg.length_weight, T.OPTIONS,
+        )  # fmt: skip
+        self.tree = T.tree_bundle(scenario.start, cap)
+        self.work = T.work_bundle(cap)
+        T.rebuild_grid(self.tree, self.prob[T.P_LO], self.prob[T.P_HI], self.eta)
         if (
             T.goal_entry(*scenario.start, *scenario.start, *scenario.goal, scenario.goal_radius)
             >= 0
         ):
-            self.goals[0] = 0
+            self.tree[T.T_GOALS][0] = 0
             self.ints[T.I_GOALS] = 1
-            self.flt[T.F_BEST] = 0.0
+            self.tree[T.T_FLT][T.F_BEST] = 0.0
+
+    @property
+    def ints(self) -> np.ndarray:
+        return self.tree[T.T_INTS]
+
+    @property
+    def capacity(self) -> int:
+        return self.tree[T.T_POS].shape[0]
 
     def run(self, n_iter: int, stop_on_first: bool) -> None:
-        cfg, sc = self.cfg, self.scenario
+        cfg = self.cfg
         # explore_first: with moving obstacles, choosing the cheapest parent and rewiring give
         # every node its earliest arrival, and a tree whose early arrivals meet an intruder's
         # crossing seldom finds a route (on bench/replan_bench.py's replans, 3 of 40 CC-RRT*
@@ -230,41 +222,9 @@ class _Search:
         rewire = cfg.algorithm == "rrtstar" and not (
             cfg.explore_first and self.best_cost_s == np.inf
         )
-        T.run_iterations(
-            n_iter,
-            stop_on_first,
-            rewire,
-            cfg.informed and cfg.algorithm == "rrtstar",
-            self.lo,
-            self.hi,
-            sc.start,
-            sc.goal,
-            sc.goal_radius,
-            cfg.goal_bias,
-            self.eta,
-            self.gamma,
-            cfg.speed_mps,
-            cfg.penalty_weight,
-            cfg.penalty_scale_m,
-            *self.checker.arrays(),
-            self.pos,
-            self.parent,
-            self.cost,
-            self.length,
-            self.child_head,
-            self.sib_next,
-            self.goals,
-            self.head,
-            self.nxt,
-            self.ints,
-            self.flt,
-            self.near_buf,
-            self.near_cost,
-            self.stack,
-            self.buf_node,
-            self.buf_cost,
-            self.buf_len,
-        )
+        informed = cfg.informed and cfg.algorithm == "rrtstar"
+        T.run_iterations(n_iter, stop_on_first, rewire, informed, self.prob,
+                         self.checker.arrays(), self.tree, self.work)  # fmt: skip
 
     @property
     def iterations(self) -> int:
@@ -276,122 +236,154 @@ class _Search:
 
     @property
     def best_cost_s(self) -> float:
-        return float(self.flt[T.F_BEST])
+        return float(self.tree[T.T_FLT][T.F_BEST])
 
-    def extract(self) -> np.ndarray | None:
-        """Best path: root .. parent of the best goal node, then its entry point into the goal."""
-        n_goals = int(self.ints[T.I_GOALS])
-        if n_goals == 0:
+    def extract(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Best timed path: root .. parent of the best goal node (a hover where an edge waits),
+        then its entry point into the goal region."""
+        if self.ints[T.I_GOALS] == 0:
             return None
-        g, _ = T.best_goal_cost(
-            self.pos,
-            self.parent,
-            self.cost,
-            self.goals,
-            n_goals,
-            self.scenario.goal,
-            self.scenario.goal_radius,
-            self.cfg.speed_mps,
-        )
+        sc = self.scenario
+        g, _ = T.best_goal_cost(self.tree, sc.goal, sc.goal_radius)
         if g < 0:
             return None
+        pos, parent = self.tree[T.T_POS], self.tree[T.T_PARENT]
+        arrive, wait = self.tree[T.T_ARRIVE], self.tree[T.T_WAIT]
         chain = [g]
-        while self.parent[chain[-1]] >= 0:
-            chain.append(int(self.parent[chain[-1]]))
-        pts = self.pos[chain[::-1]].copy()
+        while parent[chain[-1]] >= 0:
+            chain.append(int(parent[chain[-1]]))
+        chain.reverse()
+        pts, times = [pos[chain[0]].copy()], [float(arrive[chain[0]])]
+        for p, c in zip(chain[:-1], chain[1:], strict=True):
+            if wait[c] > 0.0:
+                pts.append(pos[p].copy())
+                times.append(float(arrive[p] + wait[c]))
+            pts.append(pos[c].copy())
+            times.append(float(arrive[c]))
+        pts, times = np.array(pts), np.array(times)
         if len(pts) >= 2:
-            s = T.goal_entry(*pts[-2], *pts[-1], *self.scenario.goal, self.scenario.goal_radius)
+            s = T.goal_entry(*pts[-2], *pts[-1], *sc.goal, sc.goal_radius)
             if 0.0 <= s < 1.0:
                 pts[-1] = pts[-2] + s * (pts[-1] - pts[-2])
-        return pts
+                times[-1] = times[-2] + s * (times[-1] - times[-2])
+        return pts, times
 
 
-def _free(
-    cand: np.ndarray,
-    checker: RiskChecker,
-    speed_mps: float,
-    leg: int,
-    a: np.ndarray,
-    b: np.ndarray,
-    clock: BudgetClock | None = None,
+def _splice(
+    pts: np.ndarray, ts: np.ndarray, tu: float, tv: float, speed_mps: float, min_speed_frac: float
+) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """The timed path with its piece between times tu < tv replaced by a straight flight from
+    where it is at tu to where it is at tv, arriving at tv: at constant speed, or, if that would
+    be slower than ``min_speed_frac`` x cruise, a hover first and then cruise. Returns (points,
+    times, a, b): the new piece is points[a..b]; the rest keeps its points and times."""
+    pu, iu = position_at(pts, ts, tu)
+    pv, iv = position_at(pts, ts, tv)
+    d = float(np.hypot(*(pv - pu)))
+    piece_p, piece_t = [pu], [tu]
+    if d < min_speed_frac * speed_mps * (tv - tu):
+        piece_p.append(pu)
+        piece_t.append(tv - d / speed_mps)
+    piece_p.append(pv)
+    piece_t.append(tv)
+    head_p, head_t = list(pts[: iu + 1]), list(ts[: iu + 1])
+    if head_t and head_t[-1] >= tu - 1e-12:  # tu on a vertex: that vertex starts the piece
+        head_p, head_t = head_p[:-1], head_t[:-1]
+    tail_p, tail_t = list(pts[iv + 1 :]), list(ts[iv + 1 :])
+    if tail_t and tail_t[0] <= tv + 1e-12:
+        tail_p, tail_t = tail_p[1:], tail_t[1:]
+    a = len(head_p)
+    cp = np.array(head_p + piece_p + tail_p).reshape(-1, 2)
+    ct = np.array(head_t + piece_t + tail_t)
+    return cp, ct, a, a + len(piece_p) - 1
+
+
+def _piece_free(
+    checker: RiskChecker, cp: np.ndarray, ct: np.ndarray, a: int, b: int, clock: BudgetClock
 ) -> bool:
-    """Is ``cand`` feasible, given that its legs before ``leg`` are unchanged (same points, flown
-    at the same times) and a-b is its one new segment? With moving obstacles every leg from
-    ``leg`` on is flown at new times, so all of them are re-checked; with static ones only a-b.
-    The legs checked are counted on ``clock``."""
-    if checker.has_moving:
-        times = path_times(cand, speed_mps)
-        if clock is not None:
-            clock.add(len(cand) - 1 - leg)
-        return checker.path_free(cand[leg:], times[leg:])[0]
-    if clock is not None:
-        clock.add(1)
-    return checker.edge_free(a, b, 0.0, 0.0)
+    """Points a..b of a timed path are free at their times (legs counted on ``clock``)."""
+    clock.add(b - a)
+    return checker.path_free(cp[a : b + 1], ct[a : b + 1])[0]
 
 
 def prune_vertices(
-    points: np.ndarray, checker: RiskChecker, speed_mps: float, clock: BudgetClock | None = None
-) -> np.ndarray:
-    """Greedy visibility pass: from each kept vertex jump to the farthest vertex it sees directly.
-
-    Removes needless (for instance collinear) vertices, which random shortcuts cannot, since they
-    only keep strictly shorter paths. Every kept jump is checked exactly.
-    """
-    pts = points
+    pts: np.ndarray,
+    ts: np.ndarray,
+    checker: RiskChecker,
+    speed_mps: float,
+    clock: BudgetClock,
+    min_speed_frac: float = 0.35,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Greedy visibility pass: from each kept vertex jump to the farthest vertex it can reach
+    straight at the same time (``_splice``). Removes needless (for instance collinear) vertices,
+    which random shortcuts cannot, since they keep only strictly shorter paths. Every kept jump
+    is checked exactly at its times."""
     i = 0
     while i < len(pts) - 2:
         for j in range(len(pts) - 1, i + 1, -1):
-            cand = np.vstack([pts[: i + 1], pts[j:]])
-            if _free(cand, checker, speed_mps, i, pts[i], pts[j], clock):
-                pts = cand
+            if ts[j] <= ts[i]:
+                continue
+            cp, ct, a, b = _splice(pts, ts, ts[i], ts[j], speed_mps, min_speed_frac)
+            if len(cp) < len(pts) and _piece_free(checker, cp, ct, a, b, clock):
+                pts, ts = cp, ct
                 break
         i += 1
-    return pts
+    return pts, ts
+
+
+def retime(
+    pts: np.ndarray, ts: np.ndarray, checker: RiskChecker, speed_mps: float, clock: BudgetClock
+) -> tuple[np.ndarray, np.ndarray]:
+    """Fly each hover or slow leg at cruise instead where the rest of the path, then earlier,
+    stays free (re-checked to the end); a hover gone leaves no point behind."""
+    k = 0
+    while k < len(pts) - 1:
+        d = float(np.hypot(*(pts[k + 1] - pts[k])))
+        saving = (ts[k + 1] - ts[k]) - d / speed_mps
+        if saving > 1e-6:
+            ct = ts.copy()
+            ct[k + 1 :] -= saving
+            clock.add(len(pts) - 1 - k)
+            if checker.path_free(pts[k:], ct[k:])[0]:
+                ts = ct
+                if d <= 1e-9:  # the hover is gone
+                    pts, ts = np.delete(pts, k + 1, axis=0), np.delete(ts, k + 1)
+                    continue
+        k += 1
+    return pts, ts
 
 
 def shortcut(
-    points: np.ndarray,
+    pts: np.ndarray,
+    ts: np.ndarray,
     checker: RiskChecker,
     speed_mps: float,
     rounds: int,
     rng: np.random.Generator,
     budget_s: float | None = None,
     clock: BudgetClock | None = None,
-) -> np.ndarray:
-    """Shorten a feasible path by straight shortcuts between points along it (not only vertices).
-
-    A shortcut is kept only if the whole path stays free at the times it is then flown (a shorter
-    path arrives earlier everywhere after the shortcut, so with moving obstacles the later legs are
-    re-checked too). Every candidate is checked exactly; the result is feasible by construction.
-    ``budget_s`` (on ``clock``: wall seconds by default) ends the random rounds early; both
-    vertex-pruning passes still run.
-    """
+) -> tuple[np.ndarray, np.ndarray]:
+    """Shorten a feasible timed path: straight shortcuts between two instants along it (not only
+    vertices), each arriving where and when the path did, so only the new piece needs checking;
+    then ``retime`` gives back the time the shortcuts saved where the rest allows. A shortcut
+    is kept only if it is strictly shorter. Every candidate is checked exactly; the result is
+    feasible by construction. ``budget_s`` (on ``clock``: wall seconds by default) ends the
+    random rounds early; the vertex-pruning and retiming passes still run."""
     clock = clock or BudgetClock()
     deadline = math.inf if budget_s is None else clock.now() + budget_s
-    pts = prune_vertices(points.copy(), checker, speed_mps, clock)
+    pts, ts = prune_vertices(pts.copy(), ts.copy(), checker, speed_mps, clock)
     for _ in range(rounds):
         if len(pts) < 3 or clock.now() >= deadline:
             break
-        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-        cum = np.concatenate([[0.0], np.cumsum(seg)])
-        u, v = np.sort(rng.uniform(0.0, cum[-1], 2))
-        i = int(np.searchsorted(cum, u, side="right")) - 1
-        j = int(np.searchsorted(cum, v, side="right")) - 1
-        if j <= i:
+        tu, tv = np.sort(rng.uniform(ts[0], ts[-1], 2))
+        if tv - tu < 1e-9:
             continue
-        pu = pts[i] + (u - cum[i]) / max(seg[i], 1e-300) * (pts[i + 1] - pts[i])
-        pv = pts[j] + (v - cum[j]) / max(seg[min(j, len(seg) - 1)], 1e-300) * (
-            pts[min(j + 1, len(pts) - 1)] - pts[j]
-        )
-        cand = np.vstack([pts[: i + 1], pu[None], pv[None], pts[j + 1 :]])
-        # Drop repeated points (a shortcut that starts or ends on a vertex).
-        keep = np.concatenate([[True], np.linalg.norm(np.diff(cand, axis=0), axis=1) > 1e-12])
-        cand = cand[keep]
-        if path_length(cand) >= cum[-1] - 1e-12:
+        cp, ct, a, b = _splice(pts, ts, float(tu), float(tv), speed_mps, 0.35)
+        if path_length(cp) >= path_length(pts) - 1e-12:
             continue
-        if _free(cand, checker, speed_mps, i, pu, pv, clock):
-            pts = cand
-    return prune_vertices(pts, checker, speed_mps, clock)
+        if _piece_free(checker, cp, ct, a, b, clock):
+            pts, ts = cp, ct
+    pts, ts = prune_vertices(pts, ts, checker, speed_mps, clock)
+    return retime(pts, ts, checker, speed_mps, clock)
 
 
 def _direct_path(scenario: Scenario, checker: RiskChecker, speed_mps: float) -> np.ndarray | None:
@@ -457,18 +449,26 @@ class _Alternative:
     total_searched_s: float = 0.0  # ... and in all of its searches
     restarts: int = 0
     earlier_iterations: int = 0  # of the searches dropped by restarts
+    length_weight: float = 0.0
 
     def total_s(self) -> float:
-        """Added time + the best flight time found so far (inf without a solution)."""
+        """Added time + the best search cost found so far (s; inf without a solution)."""
         if self.result is not None:
-            return self.added_s + self.result.objective
+            r = self.result
+            return self.added_s + r.objective + self.length_weight * r.cost / _speed(r)
         return self.added_s + (self.search.best_cost_s if self.search else math.inf)
 
     def bound_s(self, speed_mps: float) -> float:
-        """Added time + the straight-line flight time into the goal region: no path is faster."""
+        """Added time + the search cost of the straight line into the goal region at cruise:
+        no path costs less."""
         sc = self.scenario
         dist = float(np.hypot(*(sc.goal - sc.start))) - sc.goal_radius
-        return self.added_s + max(dist, 0.0) / speed_mps
+        return self.added_s + (1.0 + self.length_weight) * max(dist, 0.0) / speed_mps
+
+
+def _speed(r: PlanResult) -> float:
+    """The cruise speed of a straight-line result (m/s)."""
+    return r.cost / max(float(r.times_s[-1] - r.times_s[0]), 1e-12)
 
 
 def plan_alternatives(
@@ -507,7 +507,7 @@ def plan_alternatives(
             diag = float(np.hypot(*np.diff(sc.bounds, axis=1).ravel()))
             horizon = cfg.horizon_s or 4.0 * diag / cfg.speed_mps
             checker = RiskChecker.for_scenario(sc, cfg.dt_s, horizon)
-        alt = _Alternative(sc, checker, added[k])
+        alt = _Alternative(sc, checker, added[k], length_weight=cfg.length_weight)
         # With no penalty the objective is the flight time: a free straight line is the optimum.
         direct = _direct_path(sc, checker, cfg.speed_mps) if cfg.penalty_weight <= 0 else None
         if direct is not None:
@@ -577,7 +577,7 @@ def _advance(alt: _Alternative, cfg: PlannerConfig, clock: BudgetClock) -> None:
         alt.searched_s = 0.0
         alt.restarts += 1
     left = cfg.iterations - alt.earlier_iterations - search.iterations  # over all restarts
-    if left <= 0 or search.nodes >= search.pos.shape[0]:
+    if left <= 0 or search.nodes >= search.capacity:
         alt.active = False
         return
     n = min(alt.chunk, left)
@@ -602,10 +602,11 @@ def _finish(
 ) -> PlanResult:
     """Extract, re-validate and shortcut the best path of ``alt``'s search."""
     search, scenario, checker = alt.search, alt.scenario, alt.checker
+    n = search.nodes
     tree = Tree(
-        search.pos[: search.nodes].copy(),
-        search.parent[: search.nodes].copy(),
-        search.cost[: search.nodes].copy(),
+        search.tree[T.T_POS][:n].copy(),
+        search.tree[T.T_PARENT][:n].copy(),
+        search.tree[T.T_COST][:n].copy(),
     )
     common = dict(
         iterations=search.iterations,
@@ -617,27 +618,29 @@ def _finish(
         delta=scenario.risk_bound,
         tree=tree,
     )
-    raw = search.extract()
-    if raw is None:
+    extracted = search.extract()
+    if extracted is None:
         tries = f" and {alt.restarts} earlier searches" if alt.restarts else ""
         return PlanResult.infeasible(
             f"no path into the goal region found in {search.iterations} iterations{tries} "
             f"({elapsed:.3f} s); the goal may be unreachable within the risk bound",
             **common,
         )
+    raw, raw_t = extracted
     if np.hypot(*(raw[-1] - scenario.goal)) > scenario.goal_radius * (1 + 1e-9) + 1e-9:
         return PlanResult.infeasible("extracted path does not end in the goal region", **common)
-    ok, leg = checker.path_free(raw, path_times(raw, cfg.speed_mps))
+    ok, leg = checker.path_free(raw, raw_t)
     if not ok:
         return PlanResult.infeasible(
             f"extracted path failed re-validation on leg {leg}; refusing to return it",
             **common,
         )
     raw_cost = path_length(raw)
-    pts = raw
+    pts, times = raw, raw_t
     if cfg.shortcut:
-        pts = shortcut(
+        pts, times = shortcut(
             raw,
+            raw_t,
             checker,
             cfg.speed_mps,
             cfg.shortcut_rounds,
@@ -645,11 +648,8 @@ def _finish(
             cfg.shortcut_budget_s,
             clock,
         )
-        times = path_times(pts, cfg.speed_mps)
-        ok, leg = checker.path_free(pts, times)
-        if not ok:  # cannot happen by construction; never return an unchecked path
-            pts = raw
-    times = path_times(pts, cfg.speed_mps)
+        if not checker.path_free(pts, times)[0]:  # cannot happen by construction
+            pts, times = raw, raw_t  # never return an unchecked path
     objective = float(times[-1]) + checker.path_penalty(
         pts, times, cfg.penalty_weight, cfg.penalty_scale_m
     )

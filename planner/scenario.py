@@ -4,7 +4,11 @@ A scenario file holds (ENU metres):
     {"bounds": [[xmin, xmax], [ymin, ymax]], "start": [x, y], "goal": [x, y], "goal_radius": 0.3,
      "delta": 0.2, "obstacles": [{"mean": [x, y], "cov": [[sxx, sxy], [sxy, syy]], "alpha": 0.05,
      "radius": 0.0, "velocity": [vx, vy], "velocity_cov": [[..], [..]], "accel_psd": 0.0}, ...]}
-Per obstacle, ``alpha`` and ``radius`` are optional (alpha defaults to delta / B, Eq. 10); ``delta``
+Deterministic zones (``planner.zones``) may be added:
+    "zones": [{"polygon": [[x, y], ...], "kind": "exclusion" | "inclusion"},
+              {"circle": {"center": [x, y], "radius": r}, "kind": ...}], "zone_margin": m
+(default margin 0). Per obstacle, ``alpha`` and ``radius`` are optional
+(alpha defaults to delta / B, Eq. 10); ``delta``
 may be left out when every obstacle has its alpha. ``velocity`` (m/s), ``velocity_cov``
 (m^2/s^2) and ``accel_psd`` (m^2/s^3) make the obstacle a moving constant-velocity one;
 without them it is static.
@@ -23,6 +27,7 @@ import numpy as np
 from planner.chance import allocate_risk, chi2_threshold
 from planner.geometry import point_distance_to_ellipse
 from planner.obstacles import ConstantVelocityObstacle, GaussianObstacle, Obstacle
+from planner.zones import Zone, point_in_zones, zone_arrays
 
 
 class ScenarioError(ValueError):
@@ -40,6 +45,8 @@ class Scenario:
     obstacles: tuple[Obstacle, ...]
     alphas: np.ndarray  # (B,) per-obstacle risk level, Eq. 10
     delta: float | None = None  # the total risk bound asked for (None: sum of the given alphas)
+    zones: tuple[Zone, ...] = ()  # deterministic: never entered (exclusion) / left (inclusion)
+    zone_margin_m: float = 0.0  # kept from every zone boundary, metres
 
     @property
     def risk_bound(self) -> float:
@@ -70,7 +77,7 @@ def paper_scenario() -> Scenario:
     )
 
 
-_TOP_KEYS = {"bounds", "start", "goal", "goal_radius", "delta", "obstacles"}
+_TOP_KEYS = {"bounds", "start", "goal", "goal_radius", "delta", "obstacles", "zones", "zone_margin"}
 _OBSTACLE_KEYS = {"mean", "cov", "alpha", "radius", "velocity", "velocity_cov", "accel_psd"}
 
 
@@ -151,8 +158,16 @@ def build_scenario(
     goal_radius: float,
     obstacles: tuple[Obstacle, ...] | list[Obstacle],
     delta: float | None,
+    goal_times_s: np.ndarray | None = None,
+    zones: tuple[Zone, ...] | list[Zone] = (),
+    zone_margin_m: float = 0.0,
 ) -> Scenario:
-    """Validate and assemble a scenario; raise ScenarioError naming the bad field."""
+    """Validate and assemble a scenario; raise ScenarioError naming the bad field.
+
+    The start must lie outside every risk domain at t = 0. The goal must lie outside each
+    obstacle's risk domain at one of ``goal_times_s`` at least (planner s: when the vehicle
+    could get there; default t = 0 only): a moving obstacle over the goal now may be gone by
+    the time the vehicle arrives."""
     try:
         b = np.asarray(bounds, dtype=float)
     except (TypeError, ValueError):
@@ -180,16 +195,36 @@ def build_scenario(
         alphas = allocate_risk(delta, [o.alpha for o in obstacles])
     except ValueError as exc:
         raise ScenarioError(f"delta: {exc}") from None
-    scenario = Scenario(b, s, g, goal_radius, obstacles, alphas, delta)
-    for i, (obs, k) in enumerate(zip(obstacles, scenario.thresholds, strict=True)):
-        mean, cov = (m[0] for m in obs.predict(np.zeros(1)))
+    if not (np.isfinite(zone_margin_m) and zone_margin_m >= 0.0):
+        raise ScenarioError(f"zone_margin: must be >= 0, got {zone_margin_m}")
+    zones = tuple(zones)
+    for i, z in enumerate(zones):
         for name, p in (("start", s), ("goal", g)):
-            if point_distance_to_ellipse(p, mean, k * cov) <= obs.radius:
-                label = obs.name or f"obstacles[{i}]"
+            if not point_in_zones(zone_arrays([z], zone_margin_m), p):
+                side = "inside" if z.kind == "exclusion" else "outside"
                 raise ScenarioError(
-                    f"{name}: {p.tolist()} lies inside the risk domain of {label}"
-                    f" (alpha = {scenario.alphas[i]:.4g}, radius = {obs.radius})"
+                    f"{name}: {p.tolist()} lies {side} {z.kind} zone {z.name or f'zones[{i}]'}"
+                    f" (or within its margin of {zone_margin_m:g} m)"
                 )
+    scenario = Scenario(b, s, g, goal_radius, obstacles, alphas, delta, zones, zone_margin_m)
+    at_goal = np.zeros(1) if goal_times_s is None else np.asarray(goal_times_s, float)
+    for i, (obs, k) in enumerate(zip(obstacles, scenario.thresholds, strict=True)):
+        label = obs.name or f"obstacles[{i}]"
+        where = (
+            f"the risk domain of {label} (alpha = {scenario.alphas[i]:.4g}, radius = {obs.radius})"
+        )
+        mean, cov = (m[0] for m in obs.predict(np.zeros(1)))
+        if point_distance_to_ellipse(s, mean, k * cov) <= obs.radius:
+            raise ScenarioError(f"start: {s.tolist()} lies inside {where}")
+        means, covs = obs.predict(at_goal)
+        if all(
+            point_distance_to_ellipse(g, m, k * c) <= obs.radius
+            for m, c in zip(means, covs, strict=True)
+        ):
+            when = "" if goal_times_s is None else (
+                f" at every time the vehicle could get there ({at_goal[0]:.0f}-{at_goal[-1]:.0f} s)"
+            )  # fmt: skip
+            raise ScenarioError(f"goal: {g.tolist()} lies inside {where}{when}")
     return scenario
 
 
@@ -206,6 +241,9 @@ def scenario_from_dict(raw: object) -> Scenario:
     if not isinstance(raw["obstacles"], list):
         raise ScenarioError("obstacles: expected a list")
     obstacles = [_obstacle_from_dict(o, i) for i, o in enumerate(raw["obstacles"])]
+    zones = raw.get("zones", [])
+    if not isinstance(zones, list):
+        raise ScenarioError("zones: expected a list")
     return build_scenario(
         raw["bounds"],
         raw["start"],
@@ -213,7 +251,41 @@ def scenario_from_dict(raw: object) -> Scenario:
         raw.get("goal_radius", 0.3),
         obstacles,
         raw.get("delta"),
+        zones=[zone_from_dict(z, i) for i, z in enumerate(zones)],
+        zone_margin_m=_number(raw.get("zone_margin", 0.0), "zone_margin"),
     )
+
+
+def zone_from_dict(raw: object, i: int) -> Zone:
+    """One entry of ``zones`` (module docstring); errors name ``zones[i].<field>``."""
+    where = f"zones[{i}]"
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{where}: expected an object")
+    unknown = set(raw) - {"polygon", "circle", "kind", "name"}
+    if unknown:
+        raise ScenarioError(f"{where}: unknown key(s) {sorted(unknown)}")
+    kind = raw.get("kind", "exclusion")
+    if kind not in ("exclusion", "inclusion"):
+        raise ScenarioError(f"{where}.kind: must be 'exclusion' or 'inclusion', got {kind!r}")
+    name = str(raw.get("name", where))
+    if ("polygon" in raw) == ("circle" in raw):
+        raise ScenarioError(f"{where}: give exactly one of 'polygon' or 'circle'")
+    if "polygon" in raw:
+        try:
+            poly = np.asarray(raw["polygon"], dtype=float)
+        except (TypeError, ValueError):
+            raise ScenarioError(f"{where}.polygon: expected [[x, y], ...] numbers") from None
+        shape = dict(polygon=poly)
+    else:
+        c = raw["circle"]
+        if not isinstance(c, dict) or set(c) != {"center", "radius"}:
+            raise ScenarioError(f"{where}.circle: expected {{'center': [x, y], 'radius': r}}")
+        center = _vector(c["center"], f"{where}.circle.center")
+        shape = dict(center=center, radius_m=_number(c["radius"], f"{where}.circle.radius"))
+    try:
+        return Zone(kind, name=name, **shape)
+    except ValueError as exc:  # Zone's own checks: the message names the zone and the field
+        raise ScenarioError(f"{where}: {exc}") from None
 
 
 def load_scenario(name_or_path: str) -> Scenario:

@@ -1,4 +1,5 @@
-"""The compiled tree search behind CC-RRT* and CC-RRT (paper section 4, Algorithm 1).
+"""The compiled tree search behind CC-RRT* and CC-RRT (paper section 4, Algorithm 1), in space
+and time.
 
 Algorithm 1 as printed has slips: line 13 adds the edge (q_nearest, q_new) where the intended
 RRT* (Karaman & Frazzoli 2011, Alg. 6) connects q_new to q_min, the cheapest feasible parent, and
@@ -7,18 +8,30 @@ module implements the intended RRT*: choose the cheapest collision-free parent a
 rewire every near node whose cost falls through q_new, with Near of radius
 min(gamma (log n / n)^(1/d), eta), d = 2.
 
-With moving obstacles a node's arrival time is its path length / cruise speed, and a rewire moves
-the arrival times of the whole subtree below the rewired node. Every edge of that subtree is
-re-checked at its new times, and the rewire is refused if any fails, so every edge of the tree is
-feasible at the times it would be flown. Costs (Eq. 5: time to goal plus the clearance penalty)
-are seconds.
+**Space-time.** A node is a place and the time the vehicle is there (``arrive``). The edge into a
+node is flown from its parent after a hover of ``leg_wait`` s at the parent, at ``leg_speed``
+m/s. Extending toward a sample tries, with moving obstacles, the motions of ``OPTIONS``
+(cruise, slower, or a hover first and then cruise) in order of arrival, and keeps the first that
+is free: the planner decides speeds and waits, so letting traffic pass costs a wait, not a
+detour flown to lose time. With static obstacles only the cruise motion is tried (waiting cannot
+help). Costs (Eq. 5) are seconds: time to goal plus the clearance penalty plus ``len_w`` times
+the flight time at cruise of the distance flown, so that where time must be lost, waiting or
+slowing beats flying further. A rewire moves the arrival times of the whole subtree below the
+rewired node; every edge of that subtree is re-checked at its new times (with its own wait and
+speed), and the rewire is refused if any fails, so every edge of the tree is feasible at the
+times it would be flown.
+
+**The validity interface** (OMPL's habit): the search asks ``planner.risk``'s
+``motion_free(risk, ...)`` and ``motion_penalty(risk, ...)`` about motions and never looks
+inside ``risk``, a bundle of the risk model's own arrays. The search's other arguments travel as
+three bundles too: ``prob`` (bounds, start, goal, steering, speeds; ``problem_bundle``),
+``tree`` (the tree's arrays, updated in place) and ``work`` (scratch buffers).
 
 Everything here is compiled with numba: a pure-numpy RRT* managed about 3 000 iterations per
 second on this machine, well below the 30 000 target, because each iteration does dozens of tiny
-array operations whose call overhead dominates.
-
-Nearest and Near use a uniform grid over the bounds whose cell size follows the Near radius (the
-grid is rebuilt each time the tree doubles), so both cost O(1) expected per query.
+array operations whose call overhead dominates. Nearest and Near use a uniform grid over the
+bounds whose cell size follows the Near radius (rebuilt each time the tree doubles), so both cost
+O(1) expected per query.
 """
 
 from __future__ import annotations
@@ -28,12 +41,108 @@ import math
 import numpy as np
 from numba import njit
 
-from planner.risk import clearance_penalty, edge_free_arrays
+from planner.risk import R_MV_CEN, motion_free, motion_penalty
 
 # Indices into the integer and float state vectors of a tree.
 I_NODES, I_GOALS, I_ITERS, I_REBUILT, I_NCX, I_NCY, I_FIRST_ITER, I_REWIRES = range(8)
 F_CELL, F_BEST = range(2)
 MAX_CELLS = 1 << 18
+
+# Motions tried when extending toward a sample with moving obstacles, in order of arrival:
+# (fraction of the cruise speed, hover at the parent first in s).
+OPTIONS = np.array(
+    [
+        [1.0, 0.0],
+        [0.75, 0.0],
+        [0.5, 0.0],
+        [0.3, 0.0],
+        [1.0, 3.0],
+        [1.0, 8.0],
+        [1.0, 15.0],
+        [1.0, 25.0],
+        [1.0, 45.0],
+        [1.0, 70.0],
+    ]
+)
+
+# Fields of the ``tree`` bundle (``tree_bundle``) and of the ``work`` bundle.
+(T_POS, T_PARENT, T_COST, T_ARRIVE, T_SPEED, T_WAIT, T_CHILD, T_SIB, T_GOALS, T_HEAD, T_NXT,
+ T_INTS, T_FLT) = range(13)  # fmt: skip
+W_NEAR, W_NEAR_COST, W_STACK, W_NODE, W_COST, W_TIME, W_TRIED = range(7)
+
+# Fields of the ``prob`` bundle.
+(P_LO, P_HI, P_START, P_GOAL, P_GOAL_R, P_BIAS, P_ETA, P_GAMMA, P_SPEED, P_PEN_W, P_PEN_S,
+ P_LEN_W, P_OPTIONS) = range(13)  # fmt: skip
+
+
+def problem_bundle(
+    lo: np.ndarray,
+    hi: np.ndarray,
+    start: np.ndarray,
+    goal: np.ndarray,
+    goal_radius: float,
+    goal_bias: float,
+    eta: float,
+    gamma: float,
+    speed: float,
+    penalty_weight: float,
+    penalty_scale_m: float,
+    length_weight: float,
+    options: np.ndarray,
+) -> tuple:
+    """The search's problem, in the order the kernels index it (``P_*``)."""
+    return (
+        np.ascontiguousarray(lo, dtype=float),
+        np.ascontiguousarray(hi, dtype=float),
+        np.ascontiguousarray(start, dtype=float),
+        np.ascontiguousarray(goal, dtype=float),
+        float(goal_radius),
+        float(goal_bias),
+        float(eta),
+        float(gamma),
+        float(speed),
+        float(penalty_weight),
+        float(penalty_scale_m),
+        float(length_weight),
+        np.ascontiguousarray(options, dtype=float),
+    )
+
+
+def tree_bundle(start: np.ndarray, capacity: int) -> tuple:
+    """Empty tree arrays for ``capacity`` nodes with the root at ``start`` (order ``T_*``)."""
+    pos = np.zeros((capacity, 2))
+    pos[0] = start
+    ints = np.zeros(8, dtype=np.int64)
+    ints[I_NODES] = 1
+    ints[I_FIRST_ITER] = -1
+    return (
+        pos,
+        np.full(capacity, -1, dtype=np.int64),  # parent
+        np.zeros(capacity),  # cost (s)
+        np.zeros(capacity),  # arrive (s, planner clock)
+        np.zeros(capacity),  # leg_speed (m/s) of the edge into the node
+        np.zeros(capacity),  # leg_wait (s): hover at the parent before that edge
+        np.full(capacity, -1, dtype=np.int64),  # child_head
+        np.full(capacity, -1, dtype=np.int64),  # sib_next
+        np.zeros(capacity, dtype=np.int64),  # goals
+        np.full(MAX_CELLS, -1, dtype=np.int64),  # grid head
+        np.full(capacity, -1, dtype=np.int64),  # grid next
+        ints,
+        np.array([0.0, np.inf]),  # flt: cell size, best cost
+    )
+
+
+def work_bundle(capacity: int) -> tuple:
+    """Scratch buffers of the search (order ``W_*``)."""
+    return (
+        np.zeros(4096, dtype=np.int64),
+        np.zeros(4096),
+        np.zeros(capacity, dtype=np.int64),
+        np.zeros(capacity, dtype=np.int64),
+        np.zeros(capacity),
+        np.zeros(capacity),
+        np.zeros(OPTIONS.shape[0], dtype=np.bool_),
+    )
 
 
 @njit(cache=True, nogil=True)
@@ -50,7 +159,9 @@ def _cell_xy(x, y, lo, hc, ncx, ncy):
 
 
 @njit(cache=True, nogil=True)
-def _rebuild_grid(pos, ints, flt, lo, hi, head, nxt, hc):
+def rebuild_grid(tree, lo, hi, hc):
+    """Re-bucket every node into a grid of cell size >= ``hc`` (m) over the bounds."""
+    pos, head, nxt, ints, flt = tree[T_POS], tree[T_HEAD], tree[T_NXT], tree[T_INTS], tree[T_FLT]
     w = hi[0] - lo[0]
     h = hi[1] - lo[1]
     hc = max(hc, math.sqrt(w * h / MAX_CELLS) * 1.001)
@@ -69,7 +180,8 @@ def _rebuild_grid(pos, ints, flt, lo, hi, head, nxt, hc):
 
 
 @njit(cache=True, nogil=True)
-def _nearest(x, y, pos, ints, flt, lo, head, nxt):
+def _nearest(x, y, tree, lo):
+    pos, head, nxt, ints, flt = tree[T_POS], tree[T_HEAD], tree[T_NXT], tree[T_INTS], tree[T_FLT]
     hc = flt[F_CELL]
     ncx = ints[I_NCX]
     ncy = ints[I_NCY]
@@ -105,7 +217,8 @@ def _nearest(x, y, pos, ints, flt, lo, head, nxt):
 
 
 @njit(cache=True, nogil=True)
-def _near(x, y, rad, pos, ints, flt, lo, head, nxt, out):
+def _near(x, y, rad, tree, lo, out):
+    pos, head, nxt, ints, flt = tree[T_POS], tree[T_HEAD], tree[T_NXT], tree[T_INTS], tree[T_FLT]
     hc = flt[F_CELL]
     ncx = ints[I_NCX]
     ncy = ints[I_NCY]
@@ -146,23 +259,68 @@ def goal_entry(ax, ay, bx, by, gx, gy, rad):
 
 
 @njit(cache=True, nogil=True)
-def _edge_cost(ax, ay, bx, by, ta, speed, st_cen, st_shp, mv_cen, mv_shp, dt, pen_w, pen_s):
+def _motion(risk, prob, ax, ay, ta, bx, by, wait, leg_speed):
+    """The edge a -> b: hover ``wait`` s at a from ``ta``, then fly at ``leg_speed``.
+    Returns (free, arrival time at b, edge cost in s)."""
     length = math.hypot(bx - ax, by - ay)
-    tb = ta + length / speed
-    return length / speed + clearance_penalty(
-        ax, ay, bx, by, ta, tb, st_cen, st_shp, mv_cen, mv_shp, dt, pen_w, pen_s
-    )
+    td = ta + wait
+    tb = td + length / leg_speed
+    if wait > 0.0 and not motion_free(risk, ax, ay, ax, ay, ta, td):
+        return False, tb, np.inf
+    if not motion_free(risk, ax, ay, bx, by, td, tb):
+        return False, tb, np.inf
+    pen_w = prob[P_PEN_W]
+    cost = tb - ta + prob[P_LEN_W] * length / prob[P_SPEED]
+    if pen_w > 0.0:
+        pen_s = prob[P_PEN_S]
+        if wait > 0.0:
+            cost += motion_penalty(risk, ax, ay, ax, ay, ta, td, pen_w, pen_s)
+        cost += motion_penalty(risk, ax, ay, bx, by, td, tb, pen_w, pen_s)
+    return True, tb, cost
 
 
 @njit(cache=True, nogil=True)
-def _link(child, parent_id, parent, child_head, sib_next):
+def _motion_lower_cost(prob, ax, ay, bx, by):
+    """The cheapest an edge a -> b can cost: at cruise, no hover, no penalty (s)."""
+    length = math.hypot(bx - ax, by - ay)
+    return (1.0 + prob[P_LEN_W]) * length / prob[P_SPEED]
+
+
+@njit(cache=True, nogil=True)
+def _first_free_option(risk, prob, ax, ay, ta, bx, by, n_options, tried):
+    """The motion a -> b among the first ``n_options`` of ``OPTIONS`` that arrives first and is
+    free: (index or -1, arrival, cost). ``tried`` is scratch (bool per option)."""
+    opts = prob[P_OPTIONS]
+    speed = prob[P_SPEED]
+    length = math.hypot(bx - ax, by - ay)
+    tried[:n_options] = False
+    for _ in range(n_options):
+        k = -1
+        t_k = np.inf
+        for j in range(n_options):
+            if not tried[j]:
+                t_j = opts[j, 1] + length / (speed * opts[j, 0])
+                if t_j < t_k:
+                    t_k = t_j
+                    k = j
+        tried[k] = True
+        free, tb, cost = _motion(risk, prob, ax, ay, ta, bx, by, opts[k, 1], speed * opts[k, 0])
+        if free:
+            return k, tb, cost
+    return -1, np.inf, np.inf
+
+
+@njit(cache=True, nogil=True)
+def _link(child, parent_id, tree):
+    parent, child_head, sib_next = tree[T_PARENT], tree[T_CHILD], tree[T_SIB]
     parent[child] = parent_id
     sib_next[child] = child_head[parent_id]
     child_head[parent_id] = child
 
 
 @njit(cache=True, nogil=True)
-def _unlink(child, parent, child_head, sib_next):
+def _unlink(child, tree):
+    parent, child_head, sib_next = tree[T_PARENT], tree[T_CHILD], tree[T_SIB]
     p = parent[child]
     if child_head[p] == child:
         child_head[p] = sib_next[child]
@@ -174,11 +332,18 @@ def _unlink(child, parent, child_head, sib_next):
 
 
 @njit(cache=True, nogil=True)
-def best_goal_cost(pos, parent, cost, goals, n_goals, goal, goal_radius, speed):
+def best_goal_cost(tree, goal, goal_radius):
     """(node, cost to the goal region) of the cheapest goal node, cut where its edge enters."""
+    pos, parent, cost, goals, ints = (
+        tree[T_POS],
+        tree[T_PARENT],
+        tree[T_COST],
+        tree[T_GOALS],
+        tree[T_INTS],
+    )
     best = -1
     best_c = np.inf
-    for k in range(n_goals):
+    for k in range(ints[I_GOALS]):
         g = goals[k]
         p = parent[g]
         if p < 0:
@@ -195,39 +360,22 @@ def best_goal_cost(pos, parent, cost, goals, n_goals, goal, goal_radius, speed):
 
 
 @njit(cache=True, nogil=True)
-def _reparent(
-    node,
-    new_parent,
-    new_cost,
-    new_len,
-    pos,
-    parent,
-    cost,
-    length,
-    child_head,
-    sib_next,
-    stack,
-    buf_node,
-    buf_cost,
-    buf_len,
-    speed,
-    st_cen,
-    st_shp,
-    st_rad,
-    mv_cen,
-    mv_shp,
-    mv_rad,
-    dt,
-    pen_w,
-    pen_s,
-    recheck,
-):
-    """Move ``node`` under ``new_parent``; re-check its subtree at the new times if ``recheck``."""
-    d_len = new_len - length[node]
+def _reparent(node, new_parent, new_cost, new_arrive, risk, prob, tree, work, recheck):
+    """Move ``node`` under ``new_parent`` (edge at cruise, no hover); with ``recheck`` the
+    subtree's edges are re-checked at their new times, each with its own hover and speed."""
+    pos, cost, arrive = tree[T_POS], tree[T_COST], tree[T_ARRIVE]
+    leg_speed, leg_wait, child_head, sib_next = (
+        tree[T_SPEED],
+        tree[T_WAIT],
+        tree[T_CHILD],
+        tree[T_SIB],
+    )
+    stack, buf_node, buf_cost, buf_time = work[W_STACK], work[W_NODE], work[W_COST], work[W_TIME]
     d_cost = new_cost - cost[node]
+    d_time = new_arrive - arrive[node]
     buf_node[0] = node
     buf_cost[0] = new_cost
-    buf_len[0] = new_len
+    buf_time[0] = new_arrive
     m = 1
     stack[0] = 0
     top = 1
@@ -238,58 +386,36 @@ def _reparent(
         c = child_head[u]
         while c >= 0:
             if recheck:
-                tu = buf_len[k] / speed
-                lc = buf_len[k] + math.hypot(pos[c, 0] - pos[u, 0], pos[c, 1] - pos[u, 1])
-                if not edge_free_arrays(
-                    pos[u, 0],
-                    pos[u, 1],
-                    pos[c, 0],
-                    pos[c, 1],
-                    tu,
-                    lc / speed,
-                    st_cen,
-                    st_shp,
-                    st_rad,
-                    mv_cen,
-                    mv_shp,
-                    mv_rad,
-                    dt,
-                ):
+                free, tc, ec = _motion(
+                    risk, prob, pos[u, 0], pos[u, 1], buf_time[k], pos[c, 0], pos[c, 1],
+                    leg_wait[c], leg_speed[c],
+                )  # fmt: skip
+                if not free:
                     return False
-                buf_cost[m] = buf_cost[k] + _edge_cost(
-                    pos[u, 0],
-                    pos[u, 1],
-                    pos[c, 0],
-                    pos[c, 1],
-                    tu,
-                    speed,
-                    st_cen,
-                    st_shp,
-                    mv_cen,
-                    mv_shp,
-                    dt,
-                    pen_w,
-                    pen_s,
-                )
-                buf_len[m] = lc
+                buf_cost[m] = buf_cost[k] + ec
+                buf_time[m] = tc
             else:
                 buf_cost[m] = cost[c] + d_cost
-                buf_len[m] = length[c] + d_len
+                buf_time[m] = arrive[c] + d_time
             buf_node[m] = c
             stack[top] = m
             top += 1
             m += 1
             c = sib_next[c]
-    _unlink(node, parent, child_head, sib_next)
-    _link(node, new_parent, parent, child_head, sib_next)
+    _unlink(node, tree)
+    _link(node, new_parent, tree)
+    leg_speed[node] = prob[P_SPEED]
+    leg_wait[node] = 0.0
     for k in range(m):
         cost[buf_node[k]] = buf_cost[k]
-        length[buf_node[k]] = buf_len[k]
+        arrive[buf_node[k]] = buf_time[k]
     return True
 
 
 @njit(cache=True, nogil=True)
-def _sample(lo, hi, start, goal, goal_radius, goal_bias, informed, c_best_len, out):
+def _sample(prob, informed, c_best_len, out):
+    lo, hi, start, goal = prob[P_LO], prob[P_HI], prob[P_START], prob[P_GOAL]
+    goal_radius = prob[P_GOAL_R]
     if c_best_len < np.inf and informed:
         # Informed sampling (Gammell et al. 2014): uniform in the ellipse of points y with
         # |s - y| + |y - g| <= c_best + goal_radius, the only ones that can improve the path.
@@ -312,7 +438,7 @@ def _sample(lo, hi, start, goal, goal_radius, goal_bias, informed, c_best_len, o
                 out[0] = x
                 out[1] = y
                 return
-    if np.random.random() < goal_bias:
+    if np.random.random() < prob[P_BIAS]:
         rr = goal_radius * math.sqrt(np.random.random())
         th = 2.0 * math.pi * np.random.random()
         out[0] = goal[0] + rr * math.cos(th)
@@ -323,12 +449,14 @@ def _sample(lo, hi, start, goal, goal_radius, goal_bias, informed, c_best_len, o
 
 
 @njit(cache=True, nogil=True)
-def _near_gamma(gamma, lo, hi, start, goal, goal_radius, informed, c_best_len):
+def _near_gamma(prob, informed, c_best_len):
     """gamma scaled to the measure of the set still sampled: the informed ellipse once a solution
     exists (as in Informed RRT*, Gammell et al. 2014), since mu(X_free) enters gamma as its root."""
+    gamma = prob[P_GAMMA]
     if not informed or c_best_len == np.inf:
         return gamma
-    c_max = c_best_len + goal_radius
+    lo, hi, start, goal = prob[P_LO], prob[P_HI], prob[P_START], prob[P_GOAL]
+    c_max = c_best_len + prob[P_GOAL_R]
     c_min = math.hypot(goal[0] - start[0], goal[1] - start[1])
     area_ell = 0.25 * math.pi * c_max * math.sqrt(max(c_max * c_max - c_min * c_min, 0.0))
     area_box = (hi[0] - lo[0]) * (hi[1] - lo[1])
@@ -336,63 +464,40 @@ def _near_gamma(gamma, lo, hi, start, goal, goal_radius, informed, c_best_len):
 
 
 @njit(cache=True, nogil=True)
-def run_iterations(
-    n_iter,
-    stop_on_first,
-    rrtstar,
-    informed,
-    lo,
-    hi,
-    start,
-    goal,
-    goal_radius,
-    goal_bias,
-    eta,
-    gamma,
-    speed,
-    pen_w,
-    pen_s,
-    st_cen,
-    st_shp,
-    st_rad,
-    mv_cen,
-    mv_shp,
-    mv_rad,
-    dt,
-    pos,
-    parent,
-    cost,
-    length,
-    child_head,
-    sib_next,
-    goals,
-    head,
-    nxt,
-    ints,
-    flt,
-    near_buf,
-    near_cost,
-    stack,
-    buf_node,
-    buf_cost,
-    buf_len,
-):
+def run_iterations(n_iter, stop_on_first, rrtstar, informed, prob, risk, tree, work):
     """Grow the tree by up to ``n_iter`` iterations; return early on the first solution if asked.
 
-    Arrays ``pos``..``flt`` are the tree's state and are updated in place, so successive calls
-    continue the same search (the driver calls this in chunks to honour a wall-clock budget).
+    ``tree`` is updated in place, so successive calls continue the same search (the driver calls
+    this in chunks to honour its budget). The risk bundle's moving obstacles decide whether
+    times matter: with none, only the cruise motion is tried and rewires keep subtrees as they
+    are.
     """
+    pos, cost, arrive = tree[T_POS], tree[T_COST], tree[T_ARRIVE]
+    leg_speed, leg_wait, child_head = tree[T_SPEED], tree[T_WAIT], tree[T_CHILD]
+    goals, head, nxt, ints, flt = (
+        tree[T_GOALS],
+        tree[T_HEAD],
+        tree[T_NXT],
+        tree[T_INTS],
+        tree[T_FLT],
+    )
+    near_buf, near_cost, tried = work[W_NEAR], work[W_NEAR_COST], work[W_TRIED]
+    lo, hi, goal, goal_radius = prob[P_LO], prob[P_HI], prob[P_GOAL], prob[P_GOAL_R]
+    eta, speed = prob[P_ETA], prob[P_SPEED]
+    # The informed ellipse bounds path length: cost >= (1 + len_w) length / speed.
+    to_len = speed / (1.0 + prob[P_LEN_W])
     sample = np.empty(2)
     cap = pos.shape[0]
-    recheck = mv_cen.shape[0] > 0
+    recheck = risk[R_MV_CEN].shape[0] > 0
+    n_options = prob[P_OPTIONS].shape[0] if recheck else 1
     had_solution = ints[I_GOALS] > 0
     for _ in range(n_iter):
         n = ints[I_NODES]
         if n >= cap:
             return
         ints[I_ITERS] += 1
-        _sample(lo, hi, start, goal, goal_radius, goal_bias, informed, flt[F_BEST] * speed, sample)
-        near_i = _nearest(sample[0], sample[1], pos, ints, flt, lo, head, nxt)
+        _sample(prob, informed, flt[F_BEST] * to_len, sample)
+        near_i = _nearest(sample[0], sample[1], tree, lo)
         dx = sample[0] - pos[near_i, 0]
         dy = sample[1] - pos[near_i, 1]
         dist = math.hypot(dx, dy)
@@ -403,64 +508,27 @@ def run_iterations(
             dy *= eta / dist
         nx = pos[near_i, 0] + dx
         ny = pos[near_i, 1] + dy
-        t_near = length[near_i] / speed
-        if not edge_free_arrays(
-            pos[near_i, 0],
-            pos[near_i, 1],
-            nx,
-            ny,
-            t_near,
-            t_near + math.hypot(dx, dy) / speed,
-            st_cen,
-            st_shp,
-            st_rad,
-            mv_cen,
-            mv_shp,
-            mv_rad,
-            dt,
-        ):
+        opt, best_t, best_ec = _first_free_option(
+            risk, prob, pos[near_i, 0], pos[near_i, 1], arrive[near_i], nx, ny, n_options, tried
+        )
+        if opt < 0:
             continue
         best_p = near_i
-        best_c = cost[near_i] + _edge_cost(
-            pos[near_i, 0],
-            pos[near_i, 1],
-            nx,
-            ny,
-            t_near,
-            speed,
-            st_cen,
-            st_shp,
-            mv_cen,
-            mv_shp,
-            dt,
-            pen_w,
-            pen_s,
-        )
+        best_opt = opt
+        best_c = cost[near_i] + best_ec
         k_near = 0
         if rrtstar:
             rn = min(
-                _near_gamma(gamma, lo, hi, start, goal, goal_radius, informed, flt[F_BEST] * speed)
+                _near_gamma(prob, informed, flt[F_BEST] * to_len)
                 * math.sqrt(math.log(n + 1) / (n + 1)),
                 eta,
             )
-            k_near = _near(nx, ny, rn, pos, ints, flt, lo, head, nxt, near_buf)
+            k_near = _near(nx, ny, rn, tree, lo, near_buf)
             for k in range(k_near):
                 q = near_buf[k]
-                near_cost[k] = cost[q] + _edge_cost(
-                    pos[q, 0],
-                    pos[q, 1],
-                    nx,
-                    ny,
-                    length[q] / speed,
-                    speed,
-                    st_cen,
-                    st_shp,
-                    mv_cen,
-                    mv_shp,
-                    dt,
-                    pen_w,
-                    pen_s,
-                )
+                near_cost[k] = cost[q] + _motion_lower_cost(prob, pos[q, 0], pos[q, 1], nx, ny)
+            # Branch and bound: candidates by their lowest possible cost, each checked with the
+            # motions in order of arrival, until no candidate can beat the best found.
             order = np.argsort(near_cost[:k_near])
             for k in order:
                 q = near_buf[k]
@@ -468,33 +536,20 @@ def run_iterations(
                     break
                 if q == near_i:
                     continue
-                tq = length[q] / speed
-                lq = math.hypot(nx - pos[q, 0], ny - pos[q, 1])
-                if edge_free_arrays(
-                    pos[q, 0],
-                    pos[q, 1],
-                    nx,
-                    ny,
-                    tq,
-                    tq + lq / speed,
-                    st_cen,
-                    st_shp,
-                    st_rad,
-                    mv_cen,
-                    mv_shp,
-                    mv_rad,
-                    dt,
-                ):
-                    best_p = q
-                    best_c = near_cost[k]
-                    break
+                opt, t_q, ec = _first_free_option(
+                    risk, prob, pos[q, 0], pos[q, 1], arrive[q], nx, ny, n_options, tried
+                )
+                if opt >= 0 and cost[q] + ec < best_c:
+                    best_p, best_opt, best_t, best_c = q, opt, t_q, cost[q] + ec
         new = n
         pos[new, 0] = nx
         pos[new, 1] = ny
         cost[new] = best_c
-        length[new] = length[best_p] + math.hypot(nx - pos[best_p, 0], ny - pos[best_p, 1])
+        arrive[new] = best_t
+        leg_speed[new] = speed * prob[P_OPTIONS][best_opt, 0]
+        leg_wait[new] = prob[P_OPTIONS][best_opt, 1]
         child_head[new] = -1
-        _link(new, best_p, parent, child_head, sib_next)
+        _link(new, best_p, tree)
         ints[I_NODES] = n + 1
         cx, cy = _cell_xy(nx, ny, lo, flt[F_CELL], ints[I_NCX], ints[I_NCY])
         c = cy * ints[I_NCX] + cx
@@ -508,81 +563,28 @@ def run_iterations(
             if ints[I_FIRST_ITER] < 0:
                 ints[I_FIRST_ITER] = ints[I_ITERS]
         if rrtstar:
-            t_new = length[new] / speed
             for k in range(k_near):
                 q = near_buf[k]
                 if q == best_p:
                     continue
-                lq = math.hypot(pos[q, 0] - nx, pos[q, 1] - ny)
-                c_via = best_c + _edge_cost(
-                    nx,
-                    ny,
-                    pos[q, 0],
-                    pos[q, 1],
-                    t_new,
-                    speed,
-                    st_cen,
-                    st_shp,
-                    mv_cen,
-                    mv_shp,
-                    dt,
-                    pen_w,
-                    pen_s,
+                if cost[new] + _motion_lower_cost(prob, nx, ny, pos[q, 0], pos[q, 1]) >= (
+                    cost[q] - 1e-12
+                ):
+                    continue
+                free, t_q, ec = _motion(
+                    risk, prob, nx, ny, arrive[new], pos[q, 0], pos[q, 1], 0.0, speed
                 )
-                if c_via >= cost[q] - 1e-12:
+                c_via = cost[new] + ec
+                if not free or c_via >= cost[q] - 1e-12:
                     continue
-                if not edge_free_arrays(
-                    nx,
-                    ny,
-                    pos[q, 0],
-                    pos[q, 1],
-                    t_new,
-                    t_new + lq / speed,
-                    st_cen,
-                    st_shp,
-                    st_rad,
-                    mv_cen,
-                    mv_shp,
-                    mv_rad,
-                    dt,
-                ):
-                    continue
-                if _reparent(
-                    q,
-                    new,
-                    c_via,
-                    length[new] + lq,
-                    pos,
-                    parent,
-                    cost,
-                    length,
-                    child_head,
-                    sib_next,
-                    stack,
-                    buf_node,
-                    buf_cost,
-                    buf_len,
-                    speed,
-                    st_cen,
-                    st_shp,
-                    st_rad,
-                    mv_cen,
-                    mv_shp,
-                    mv_rad,
-                    dt,
-                    pen_w,
-                    pen_s,
-                    recheck,
-                ):
+                if _reparent(q, new, c_via, t_q, risk, prob, tree, work, recheck):
                     ints[I_REWIRES] += 1
                     changed = True
         if changed and ints[I_GOALS] > 0:
-            _, flt[F_BEST] = best_goal_cost(
-                pos, parent, cost, goals, ints[I_GOALS], goal, goal_radius, speed
-            )
+            _, flt[F_BEST] = best_goal_cost(tree, goal, goal_radius)
         if ints[I_NODES] >= 2 * ints[I_REBUILT]:
             m = ints[I_NODES]
-            rn = min(gamma * math.sqrt(math.log(m) / m), eta)
-            _rebuild_grid(pos, ints, flt, lo, hi, head, nxt, rn)
+            rn = min(prob[P_GAMMA] * math.sqrt(math.log(m) / m), eta)
+            rebuild_grid(tree, lo, hi, rn)
         if stop_on_first and not had_solution and ints[I_GOALS] > 0:
             return

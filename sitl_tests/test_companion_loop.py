@@ -138,7 +138,9 @@ def test_upload_cut_half_way_in_flight_never_flies_a_mixed_mission(tmp_path):
     )
     assert cut, "the fault did not fire"
     t_cut = float(cut.group(1))
-    during = [r["ownship"]["mode"] for r in truth if t_cut <= r["t_sim_s"] <= t_cut + 4.0]
+    # Strictly after the cut: a record stamped at the cut's own tick was taken before the
+    # commands handled in that tick (the hold, then the upload), so it may still say AUTO.
+    during = [r["ownship"]["mode"] for r in truth if t_cut < r["t_sim_s"] <= t_cut + 4.0]
     assert during and set(during) == {"GUIDED"}  # held while the mission was half written
     second = next(e for e in _uploads(events) if e["mission_id"] == 2)
     assert second["verified"] and second["checked"]

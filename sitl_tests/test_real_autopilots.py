@@ -27,7 +27,7 @@ from companion.geodesy import EnuFrame
 from companion.mavlink.link import MavLink, mavlink
 from companion.mavlink.mission_client import MissionClient
 from companion.mavlink.mission_items import build_mission
-from companion.mavlink.vehicle import Vehicle
+from companion.mavlink.vehicle import Vehicle, VehicleCommandError
 from companion.mavlink.verify import mission_differences
 from sitl_tests.relay import Relay
 from sitl_tests.sim import autopilots
@@ -112,6 +112,82 @@ def test_mission_round_trip_matches_the_tolerated_differences(sitl, flavor):
         assert missions.download() == []  # ArduCopter too: its home is not kept at seq 0
     finally:
         link.close()
+
+
+def _fly_mission(vehicle: Vehicle, missions: MissionClient, flavor: str, first_seq: int) -> None:
+    """Start an uploaded take-off mission the way the companion does (machine.start_flight):
+    ArduCopter arms in GUIDED, takes off there, then flies AUTO; PX4 flies MISSION from the
+    ground."""
+    if flavor == "ardupilot":
+        vehicle.set_mode("GUIDED")
+        _arm_when_ready(vehicle)
+        vehicle.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 30.0, name="takeoff")
+        vehicle.wait_for(lambda s: (s.alt_rel_m or 0.0) > 27.0, 60.0, "take-off to 30 m")
+        missions.set_current(first_seq)
+        vehicle.set_mode("AUTO")
+    else:
+        missions.set_current(0)
+        vehicle.set_mode("MISSION")
+        _arm_when_ready(vehicle)
+
+
+def _arm_when_ready(vehicle: Vehicle, timeout_s: float = 120.0) -> None:
+    """Arm, asking again while the autopilot is not ready yet (its EKF and GPS checks)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            vehicle.arm(10.0)
+            return
+        except VehicleCommandError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(1.0)
+
+
+@pytest.mark.parametrize("flavor", FLAVORS)
+def test_a_timed_mission_is_flown_as_timed(sitl, flavor):
+    """A mission with a hover and a slow leg, as the space-time planner makes them (NAV_WAYPOINT
+    hold, DO_CHANGE_SPEED between waypoints), flown by the real autopilot: it hovers at the
+    vertex for the hold, flies the slow leg at its speed and the next at cruise again (from its
+    own GLOBAL_POSITION_INT, on its own clock)."""
+    s = sitl(flavor)
+    link, vehicle, missions = _connect(s.companion_url)
+    track: list[tuple[float, float, float, float]] = []  # (boot s, north m, east m, speed m/s)
+    try:
+        home = vehicle.state.home
+        frame = EnuFrame(*home)
+        path = np.array([[0.0, 0.0], [0.0, 100.0], [0.0, 250.0], [0.0, 400.0]])
+        hold_s, slow = 10.0, 4.0
+        mission = build_mission(
+            path, frame, home, 30.0, 10.0, 3.0, "land", flavor, True,
+            holds_s=np.array([0.0, hold_s, 0.0, 0.0]), leg_speeds_mps=np.array([10.0, slow, 10.0]),
+        )  # fmt: skip
+        assert missions.upload(mission.items).ack_seen
+        assert mission_differences(mission.items, missions.download(), flavor) == []
+
+        def on_pos(msg) -> None:
+            enu = frame.to_enu(msg.lat * 1e-7, msg.lon * 1e-7, home[2])
+            track.append((msg.time_boot_ms * 1e-3, enu[1], enu[0], np.hypot(msg.vx, msg.vy) / 100))
+
+        link.subscribe("GLOBAL_POSITION_INT", on_pos)
+        link.request_message_interval("GLOBAL_POSITION_INT", 10.0)
+        _fly_mission(vehicle, missions, flavor, mission.waypoint_seq[0])
+        vehicle.wait_for(lambda st: st.armed, 10.0, "armed")
+        vehicle.wait_for(lambda st: not st.armed, 240.0, "landed at the end of the mission")
+    finally:
+        link.close()
+    t, north, east, speed = (np.array(x) for x in zip(*track, strict=True))
+    # The hover: time spent within 5 m of the vertex at 100 m, almost still.
+    near = (np.abs(north - 100.0) < 5.0) & (np.abs(east) < 5.0) & (speed < 1.0)
+    hovered = float(np.sum(np.diff(t)[near[:-1]]))
+    # Steady speeds in the middle of each leg after the vertex (away from its ends).
+    slow_leg = (north > 140.0) & (north < 210.0)
+    fast_leg = (north > 300.0) & (north < 360.0)
+    print(f"{flavor}: hovered {hovered:.1f} s; slow leg {np.median(speed[slow_leg]):.2f} m/s, "
+          f"next leg {np.median(speed[fast_leg]):.2f} m/s")  # fmt: skip
+    assert hold_s - 1.0 <= hovered <= hold_s + 4.0
+    assert np.median(speed[slow_leg]) == pytest.approx(slow, abs=0.5)
+    assert np.median(speed[fast_leg]) > 8.0
 
 
 def _parked_traffic(tmp_path: Path) -> str:

@@ -34,15 +34,18 @@ def config(**kw) -> PlannerConfig:
     return PlannerConfig(**{**base, **kw})
 
 
-def is_free(scenario, path) -> bool:
+def is_free(scenario, path, times=None) -> bool:
+    """Free at ``times`` (a timed path), or flown at cruise without them."""
     checker = RiskChecker.for_scenario(scenario, 0.5, 2000.0)
-    return checker.path_free(path, path_times(path, SPEED))[0]
+    return checker.path_free(path, path_times(path, SPEED) if times is None else times)[0]
 
 
 def test_exploring_before_rewiring_finds_first_routes_through_crossing_traffic():
     """Rewiring before any route exists gives every node its earliest arrival; against
-    crossing traffic such trees seldom reach the goal (3 of 40 in the measurement that led to
-    explore_first, against 35 of 40)."""
+    crossing traffic such trees seldom reached the goal (3 of 40 in the measurement that led to
+    explore_first, against 35 of 40, when a motion could hover 25 s at most). With hovers of
+    up to 70 s both reach it here: the default (explore_first) must still find a first route
+    in nearly every run, and never in fewer runs than plain rewiring."""
     sc = crossing_problem(wait_s=25.0)
     found = {}
     for explore in (False, True):
@@ -50,8 +53,8 @@ def test_exploring_before_rewiring_finds_first_routes_through_crossing_traffic()
             plan(sc, config(seed=s, stop_on_first=True, explore_first=explore)) for s in range(10)
         ]
         found[explore] = sum(r.feasible for r in runs)
-        assert all(is_free(sc, r.path) for r in runs if r.feasible)
-    assert found[True] >= 7 and found[True] > found[False], found
+        assert all(is_free(sc, r.path, r.times_s) for r in runs if r.feasible)
+    assert found[True] >= 9 and found[True] >= found[False], found
 
 
 def test_the_earliest_arrival_wins_and_a_free_straight_line_ends_the_search():
@@ -68,7 +71,7 @@ def test_the_earliest_arrival_wins_and_a_free_straight_line_ends_the_search():
     assert r.feasible
     if k == 0:  # a detour now arrives before the wait is over
         assert r.objective < 400.0 + np.hypot(*(late.goal - late.start)) / SPEED
-        assert is_free(now, r.path)
+        assert is_free(now, r.path, r.times_s)
     else:
         assert k == 1 and np.allclose(r.path[0], late.start) and len(r.path) == 2
 

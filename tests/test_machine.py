@@ -174,6 +174,36 @@ def test_guided_takeoff_enters_the_mission_mode_once_off_the_ground():
     assert s.mission_started
 
 
+def test_a_replan_during_a_guided_takeoff_still_enters_the_mission_mode():
+    """ArduCopter climbs in GUIDED; a route that fails its check then is replanned and
+    uploaded, and the vehicle must still be put in AUTO at its departure (it once hovered in
+    GUIDED for the rest of the flight, the loop believing it cruised)."""
+    ctx = context(fly=True)
+    s = on_ground_with_mission(ctx)
+    s, _ = decide(s, observe(12.0, vehicle()), ctx)
+    s, _ = answer(s, ctx, 12.0, vehicle())
+    s, _ = answer(s, ctx, 12.0, vehicle(armed=True))
+    assert s.phase is Phase.TAKEOFF and not s.mission_started
+    climbing = vehicle((0.0, 0.0, 2.0), "GUIDED", armed=True, on_ground=False)
+    pic = blocked(13.0, at=(0.0, 300.0))
+    s, acts = decide(s, observe(13.0, climbing, pic), ctx)
+    (plan,) = io(acts)
+    assert isinstance(plan, Plan) and plan.kind == "replan"
+    detour = [[0.0, 0.0], [300.0, 300.0], [0.0, 795.0]]
+    s, acts = answer(s, ctx, 13.1, climbing, value=route(detour, 16.0), picture=pic)
+    (up,) = io(acts)
+    assert isinstance(up, Upload)
+    s, acts = answer(s, ctx, 13.2, climbing, picture=pic)
+    assert s.phase is Phase.DEPART and s.depart_s == 16.0
+    up_there = replace(climbing, pos_enu_m=np.array([0.0, 0.0, 30.0]))
+    s, acts = decide(s, observe(16.01, up_there, pic), ctx)
+    assert io(acts) == [SetCurrent(s.mission.resume_seq)]
+    s, acts = answer(s, ctx, 16.02, up_there, picture=pic)
+    assert io(acts) == [SetMode("AUTO")]
+    s, acts = answer(s, ctx, 16.03, up_there, picture=pic)
+    assert s.phase is Phase.CRUISE and s.mission_started
+
+
 def test_an_unsafe_route_in_auto_on_ardupilot_holds_before_any_upload():
     ctx = context()
     s, v = cruising(ctx)
@@ -255,6 +285,29 @@ def test_a_route_that_waits_holds_at_p_until_its_departure_is_due():
     assert io(acts) == [SetMode("AUTO")]
     s, acts = answer(s, ctx, depart + 0.03, at_p, picture=pic)
     assert s.phase is Phase.CRUISE
+
+
+def test_a_resumed_mission_is_held_before_an_upload_even_before_telemetry_shows_it():
+    """The resume's AUTO is accepted, the heartbeat in hand still says GUIDED, and the route
+    fails its check in the same decision: ArduPilot writes an upload in place, so the vehicle
+    must be held first (a lossy link once flew a half-written mission this way)."""
+    ctx = context()
+    s, v, pic, depart = _replanned_with_a_wait(ctx)
+    at_p = replace(v, pos_enu_m=np.array([*s.mission.path_enu_m[0], 30.0]), mode="GUIDED")
+    at_p = replace(at_p, mode_mono_s=depart)  # the last heartbeat: before the resume
+    s, acts = decide(s, observe(depart + 0.01, at_p, pic), ctx)
+    s, acts = answer(s, ctx, depart + 0.02, at_p, picture=pic)
+    assert io(acts) == [SetMode("AUTO")]
+    unsafe = blocked(depart + 0.04, at=tuple(s.mission.path_enu_m[1]))
+    s, acts = answer(s, ctx, depart + 0.03, at_p, picture=pic)
+    assert s.phase is Phase.CRUISE
+    s, acts = decide(s, observe(depart + 0.04, at_p, unsafe), ctx)  # the next tick
+    assert s.phase is Phase.HOLD and [type(a) for a in io(acts)] == [Hold]
+    # Once a heartbeat newer than the ACK says GUIDED (the pilot, say), telemetry wins.
+    s2 = replace(s, phase=Phase.CRUISE, replan=None, pending=None)
+    newer = replace(at_p, mode_mono_s=depart + 0.5)
+    s2, acts = decide(s2, observe(depart + 0.6, newer, unsafe), ctx)
+    assert not any(isinstance(a, Hold) for a in io(acts))
 
 
 def test_a_waiting_route_that_fails_its_check_replans_from_p():

@@ -102,7 +102,9 @@ def test_moving_obstacle_paths_are_feasible_at_the_times_flown(seed):
     sc = _crossing_scenario(0.0)
     r = plan(sc, PlannerConfig(iterations=4000, seed=seed, speed_mps=1.0, dt_s=0.25))
     assert r.feasible, r.reason
-    assert np.allclose(np.diff(r.times_s), np.linalg.norm(np.diff(r.path, axis=0), axis=1))
+    # Never faster than cruise (1 m/s); slower legs and hovers are the planner's to choose.
+    seg = np.linalg.norm(np.diff(r.path, axis=0), axis=1)
+    assert np.all(np.diff(r.times_s) >= seg - 1e-9)
     assert dense_clearance(r.path, r.times_s, sc.obstacles, sc.thresholds, step=0.02) > 0.0
     # The straight route would meet the crosser: the planner must have deviated or timed around it.
     straight = np.array([[0.0, 0.0], [0.0, 10.0]])

@@ -92,3 +92,20 @@ def test_unreadable_files_are_reported(tmp_path):
     good = tmp_path / "good.json"
     good.write_text(json.dumps(_base()))
     assert len(load_scenario(str(good)).obstacles) == 2
+
+
+def test_a_goal_under_moving_traffic_is_refused_only_if_it_stays_covered():
+    """A moving obstacle over the goal now but gone when the vehicle can get there does not
+    make the goal infeasible; one parked there for good does, and the error says when."""
+    from planner.scenario import build_scenario
+
+    cov = np.diag([4.0, 4.0, 0.01, 0.01])
+    bounds, start, goal = [[-500, 500], [-100, 900]], [0, 0], [0, 800]
+    passing = ConstantVelocityObstacle(np.array([0.0, 800.0, 20.0, 0.0]), cov, 0.0, 0.01, radius=50)
+    parked = ConstantVelocityObstacle(np.array([0.0, 800.0, 0.0, 0.0]), cov, 0.0, 0.01, radius=50)
+    times = np.linspace(80.0, 400.0, 33)  # a straight flight at 10 m/s, then the horizon
+    build_scenario(bounds, start, goal, 5.0, [passing], 0.05, times)
+    with pytest.raises(ScenarioError, match=r"goal: .* at every time the vehicle could get there"):
+        build_scenario(bounds, start, goal, 5.0, [parked], 0.05, times)
+    with pytest.raises(ScenarioError, match="goal"):  # without times: at t = 0, as before
+        build_scenario(bounds, start, goal, 5.0, [passing], 0.05)

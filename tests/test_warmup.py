@@ -42,13 +42,14 @@ def test_nothing_compiles_after_the_warm_up():
             0.5,
             radius=50.0,
             name=f"icao:{k}",
+            cov_cap_s=15.0,  # the committed horizon, as the companion predicts
         )  # fmt: skip
         for k in range(3)
     ]
     cfg = PlanningConfig(work_rate_hz=50_000.0)
     route = plan_route(np.zeros(2), np.array([0.0, 800.0]), [(0.0, crossers), (10.0, crossers)],
                        cfg, seed=4)  # fmt: skip
-    assert route.iterations > 0
+    assert route.feasible and route.iterations > 0
     check_route(np.array([[0.0, 0.0], [0.0, 800.0]]), np.array([0.0, 80.0]), crossers, cfg)
     tracking.exercise_kernels()
     after = _signatures()

@@ -44,6 +44,7 @@ class DemoScenario:
     goal_enu_m: tuple[float, float]
     flavor: str = "ardupilot"
     description: str = ""
+    fence: str | None = None  # the simulated autopilot's geofence (sitl_tests/sim/fence.py)
 
 
 SCENARIOS = {
@@ -221,6 +222,8 @@ def _fly_sim(sc, traffic, truth_path, speedup, seed, cfg, workdir, faults, rereq
             str(seed), "--truth", str(truth_path)]  # fmt: skip
     if traffic is not None:
         args += ["--traffic", str(traffic)]
+    if sc.fence is not None:
+        args += ["--fence", str(sc.fence)]
     if faults:
         args += ["--faults", faults]
     if rerequest_s is not None:

@@ -14,6 +14,7 @@ import logging
 import signal
 import sys
 
+from companion.airspace import AirspaceError
 from companion.argv import join_negative_values, parse_lat_lon_alt
 from companion.config import CompanionConfig, ConfigError, load_config, validate
 from companion.guidance.runner import Companion
@@ -109,6 +110,9 @@ def main(argv: list[str] | None = None, prog: str | None = None, command: str | 
         stats = companion.run()
     except KeyboardInterrupt:
         return 130
+    except AirspaceError as exc:  # a goal the fence forbids, or a fence that cannot be used
+        print(f"{parser.prog}: {exc}", file=sys.stderr)
+        return 2
     except Exception as exc:  # noqa: BLE001 - a clear last word, the traceback with -v
         logging.getLogger(__name__).debug("fatal", exc_info=True)
         print(f"{parser.prog}: {exc}", file=sys.stderr)

@@ -25,6 +25,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from companion.airspace import Airspace
 from companion.config import PlanningConfig
 from companion.guidance.route_planning import RoutePlan, plan_route
 
@@ -39,6 +40,7 @@ class PlanExecutor(Protocol):
         options: list[tuple[float, list]],
         cfg: PlanningConfig,
         seed: int,
+        airspace: Airspace | None = None,
     ) -> RoutePlan: ...
 
     def close(self) -> None: ...
@@ -47,8 +49,8 @@ class PlanExecutor(Protocol):
 class InlineExecutor:
     """Plans in the calling thread."""
 
-    def plan(self, start_enu_m, goal_enu_m, options, cfg, seed) -> RoutePlan:
-        return plan_route(start_enu_m, goal_enu_m, options, cfg, seed=seed)
+    def plan(self, start_enu_m, goal_enu_m, options, cfg, seed, airspace=None) -> RoutePlan:
+        return plan_route(start_enu_m, goal_enu_m, options, cfg, seed=seed, airspace=airspace)
 
     def close(self) -> None:
         pass
@@ -67,9 +69,9 @@ def _worker(conn: Any) -> None:
             return
         if request is None:
             return
-        start, goal, options, cfg, seed = request
+        start, goal, options, cfg, seed, airspace = request
         try:
-            conn.send(plan_route(start, goal, options, cfg, seed=seed))
+            conn.send(plan_route(start, goal, options, cfg, seed=seed, airspace=airspace))
         except Exception as exc:  # noqa: BLE001 - reported to the caller as a failed plan
             conn.send(exc)
 
@@ -95,13 +97,13 @@ class ProcessExecutor:
             raise RuntimeError("the planning worker did not start")
         self._proc, self._conn = proc, parent
 
-    def plan(self, start_enu_m, goal_enu_m, options, cfg, seed) -> RoutePlan:
+    def plan(self, start_enu_m, goal_enu_m, options, cfg, seed, airspace=None) -> RoutePlan:
         timeout = 5.0 + 4.0 * (cfg.time_budget_s + cfg.refine_s + cfg.shortcut_budget_s)
         if cfg.work_rate_hz is not None:
             timeout += 4.0 * cfg.max_iterations / cfg.work_rate_hz
         t0 = time.perf_counter()
         try:
-            self._conn.send((start_enu_m, goal_enu_m, options, cfg, seed))
+            self._conn.send((start_enu_m, goal_enu_m, options, cfg, seed, airspace))
             if self._conn.poll(timeout):
                 answer = self._conn.recv()
                 if isinstance(answer, Exception):

@@ -47,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+from companion.airspace import Airspace
 from companion.config import CompanionConfig
 from companion.geodesy import EnuFrame
 from companion.guidance.route_planning import (
@@ -54,10 +55,10 @@ from companion.guidance.route_planning import (
     RoutePlan,
     along_route,
     check_route,
-    route_times,
 )
 from companion.mavlink.mission_items import Mission, build_mission
 from companion.traffic.picture import TrafficPicture
+from planner.timing import timed_legs
 
 
 class Phase(Enum):
@@ -109,6 +110,7 @@ class Context:
     goal_enu_m: np.ndarray
     fly: bool
     streams_requested_s: float  # vehicle time the traffic intake started listening
+    airspace: Airspace = field(default_factory=Airspace)  # the fence: zones routes keep to
 
 
 # ---------------------------------------------------------------------------- observations
@@ -125,6 +127,7 @@ class VehicleView:
     speed_mps: float
     mission_seq: int
     alive: bool = True
+    mode_mono_s: float = -math.inf  # timebase time of the heartbeat that gave ``mode``
 
 
 @dataclass(frozen=True)
@@ -308,6 +311,11 @@ class LoopState:
     no_path_reported: bool = False
     latency_s: float | None = None  # measured replan latency, vehicle s (EWMA)
     last_risk: float = 0.0
+    # (mission id, vertex, vehicle time) of the vehicle's arrival at a vertex it holds at.
+    at_vertex: tuple[int, int, float] | None = None
+    # (mode, timebase time of its ACK) of the last mode change the autopilot accepted: the
+    # vehicle's mode until a heartbeat newer than the ACK says otherwise.
+    mode_set: tuple[str, float] | None = None
     stats: Stats = field(default_factory=Stats)
 
 
@@ -334,6 +342,7 @@ def wake_at_s(state: LoopState, obs: Observation, ctx: Context) -> float | None:
 def decide(state: LoopState, obs: Observation, ctx: Context) -> tuple[LoopState, list[Any]]:
     """The loop's next state and actions (module docstring)."""
     d = _Decision(state, obs, ctx)
+    d.note_vertex()
     for result in obs.results:
         d.on_result(result)
     if not obs.results:  # a tick: the periodic look (results continue their own flow)
@@ -354,6 +363,22 @@ class _Decision:
         self.acted = False
 
     # ---- helpers ---------------------------------------------------------------------------
+    def note_vertex(self) -> None:
+        """Remember when the vehicle arrived at the vertex of the mission it flies to, if it
+        holds there (what is left of a hold is what the rest of the route depends on)."""
+        m, v = self.state.mission, self.obs.vehicle
+        if m is None or v.mission_seq < 0 or not self.flying_mission():
+            return
+        k = m.target_vertex(v.mission_seq)
+        if m.hold_at(k) <= 0.0:
+            return
+        near = float(np.hypot(*(m.path_enu_m[k] - self.pos))) <= (
+            self.cfg.mission.acceptance_radius_m + 1.0
+        )
+        held = self.state.at_vertex
+        if near and (held is None or held[:2] != (m.mission_id, k)):
+            self.set(at_vertex=(m.mission_id, k, self.obs.t_s))
+
     def set(self, **changes: Any) -> None:
         self.state = replace(self.state, **changes)
 
@@ -390,7 +415,7 @@ class _Decision:
     def check(self, points: np.ndarray, times_rel_s: np.ndarray) -> RouteCheck:
         """Check a route flown from now (``times_rel_s``: vehicle s from now)."""
         obstacles = self.obs.picture.at(self.obs.t_s)
-        return check_route(points, times_rel_s, obstacles, self.cfg.planning)
+        return check_route(points, times_rel_s, obstacles, self.cfg.planning, self.ctx.airspace)
 
     def latency_s(self) -> float:
         """Vehicle seconds from a trigger until a new mission can steer (as measured)."""
@@ -408,7 +433,16 @@ class _Decision:
         return v.armed and not v.on_ground
 
     def flying_mission(self) -> bool:
-        return self.in_flight() and self.obs.vehicle.mode == self.ap.auto_mode
+        return self.in_flight() and self.mode == self.ap.auto_mode
+
+    @property
+    def mode(self) -> str:
+        """The vehicle's mode: the last accepted mode change until a newer heartbeat (the
+        telemetry in hand may predate a change this loop made a moment ago)."""
+        set_ = self.state.mode_set
+        if set_ is not None and set_[1] > self.obs.vehicle.mode_mono_s:
+            return set_[0]
+        return self.obs.vehicle.mode
 
     def hold_needed(self) -> bool:
         """A half-written mission could steer the vehicle (in flight, mission mode, in place)."""
@@ -418,10 +452,16 @@ class _Decision:
         reach = self.cfg.planning.goal_radius_m + self.cfg.mission.acceptance_radius_m + 1.0
         return float(np.hypot(*(self.pos - self.ctx.goal_enu_m))) <= reach
 
-    def build(self, path: np.ndarray, takeoff: bool) -> Mission:
+    def build(self, route: RoutePlan, takeoff: bool) -> Mission:
+        """The mission of a planned route: its vertices, holds and leg speeds. A replan's hold
+        at its first point (P) is not in the mission: the vehicle waits at P in the DEPART
+        phase (``Candidate.depart_s``)."""
         p, m = self.cfg.planning, self.cfg.mission
+        vertices, holds, speeds = timed_legs(route.path_enu_m, route.times_s)
+        if not takeoff:
+            holds[0] = 0.0
         return build_mission(
-            path,
+            vertices,
             self.ctx.frame,
             self.ctx.home_lla,
             p.alt_rel_m,
@@ -431,6 +471,8 @@ class _Decision:
             self.ap.flavor,
             takeoff,
             mission_id=self.state.stats.mission_id + 1,
+            holds_s=holds,
+            leg_speeds_mps=speeds,
         )
 
     # ---- routes as flown from now -----------------------------------------------------------
@@ -441,41 +483,54 @@ class _Decision:
         return max(target - max(alt, 0.0), 0.0) / self.cfg.mission.takeoff_climb_mps
 
     def mission_route(self, mission: Mission, first_leg_s: float | None = None):
-        """[vehicle position, the waypoints still ahead] and their times from now; the first leg
-        takes ``first_leg_s`` when given (a climb at the first point)."""
+        """The rest of the mission as the vehicle will fly it from now: to the vertex it flies
+        to (at that leg's speed; ``first_leg_s`` when given: a climb at the first point), what
+        is left of its hold there, then the mission's own timing. Times are s from now."""
         seq = self.obs.vehicle.mission_seq
         k = mission.target_vertex(seq) if seq >= 0 else mission.first_vertex
-        points = np.vstack([self.pos, mission.path_enu_m[k:]])
-        times = route_times(points, self.speed)
+        target = mission.path_enu_m[k]
+        t_k = float(np.hypot(*(target - self.pos))) / mission.speed_into(k)
         if first_leg_s is not None:
-            times = np.concatenate([[0.0], first_leg_s + times[1:] - times[1]])
-        return points, times
+            t_k = first_leg_s
+        pts, times = mission.timed_path(k, t_k)
+        held = self.state.at_vertex
+        if held is not None and held[:2] == (mission.mission_id, k) and mission.hold_at(k) > 0:
+            # Holding at k since held[2]: the hover left is shorter than the whole hold.
+            spent = min(self.obs.t_s - held[2], mission.hold_at(k))
+            times = np.concatenate([times[:1], times[1:] - spent])
+        return np.vstack([self.pos, pts]), np.concatenate([[0.0], times])
 
-    def ground_route(self, path: np.ndarray):
-        """A ground mission's route if it took off now: the climb at home, then the legs."""
+    def ground_route(self, mission: Mission):
+        """A ground mission's route if it took off now: the climb at home, then the mission."""
         lead = self.cfg.loop.initial_latency_s * self.obs.rate + self.climb_s()
-        points = np.vstack([self.pos, path])
-        times = route_times(points, self.speed)
-        return points, np.concatenate([[0.0], lead + times[1:] - times[1]])
+        pts, times = mission.timed_path(0, lead)
+        return np.vstack([self.pos, pts]), np.concatenate([[0.0], times])
 
-    def hold_route(self, point: np.ndarray, depart_s: float, path: np.ndarray):
-        """To ``point``, hover there until ``depart_s`` (vehicle time), then ``path``."""
+    def hold_route(self, point: np.ndarray, depart_s: float, mission: Mission | None):
+        """To ``point``, hover there until ``depart_s`` (vehicle time), then the mission (if
+        any: else the hover ends the route)."""
         t_arr = float(np.hypot(*(point - self.pos))) / self.speed
         t_dep = max(t_arr, depart_s - self.obs.t_s)
-        points = np.vstack([self.pos, point, point, path[1:]])
-        times = np.concatenate([[0.0, t_arr, t_dep], t_dep + route_times(path, self.speed)[1:]])
-        return points, times
+        if mission is None:
+            return np.vstack([self.pos, point, point]), np.array([0.0, t_arr, t_dep])
+        pts, times = mission.timed_path(0, t_dep)
+        return (
+            np.vstack([self.pos, point, pts]),
+            np.concatenate([[0.0, t_arr], times]),
+        )
 
     def candidate_check(self, cand: Candidate) -> RouteCheck:
-        path = cand.mission.path_enu_m
+        mission = cand.mission
         if cand.kind == "initial":
-            return self.check(*self.ground_route(path))
-        return self.check(*self.hold_route(path[0], cand.depart_s, path))
+            return self.check(*self.ground_route(mission))
+        return self.check(*self.hold_route(mission.path_enu_m[0], cand.depart_s, mission))
 
     # ---- results ---------------------------------------------------------------------------
     def on_result(self, r: Result) -> None:
         self.set(pending=None)
         a = r.action
+        if isinstance(a, SetMode) and r.ok:
+            self.set(mode_set=(a.mode, r.mono_s))
         if isinstance(a, Plan):
             self.on_plan(a, r)
         elif isinstance(a, Upload):
@@ -495,9 +550,12 @@ class _Decision:
             return
         self.set(failures=0)
         if a.kind == "initial":
-            cand = Candidate("initial", self.build(route.path_enu_m, takeoff=True), route.epoch_s)
+            cand = Candidate("initial", self.build(route, takeoff=True), route.epoch_s)
         else:
-            cand = Candidate("replan", self.build(route.path_enu_m, takeoff=False), route.epoch_s)
+            # The route's hover at P (if any) is a later departure from P.
+            wait_at_p = float(timed_legs(route.path_enu_m, route.times_s)[1][0])
+            depart = route.epoch_s + float(np.ceil(wait_at_p - 1e-6))
+            cand = Candidate("replan", self.build(route, takeoff=False), depart)
         check = self.candidate_check(cand)
         self.record("check", kind=a.kind, free=check.free, risk=check.risk)
         if not check.free:
@@ -543,11 +601,13 @@ class _Decision:
         self.replan_done(mission, cand.depart_s if cand is not None else self.obs.t_s, r)
         if self.obs.vehicle.on_ground:
             self.set(phase=Phase.GROUND)
-        elif not self.state.stopped:
+        elif not self.state.stopped and self.state.mission_started:
             # Nothing of ours took the vehicle off its mission: in the mission mode an atomic
             # upload flies the new mission already (PX4); any other mode is the pilot's.
             self.set(phase=Phase.CRUISE, depart_s=None)
         else:
+            # Held by us, or still in a guided take-off (the mission never started): it
+            # leaves P by entering the mission mode when its departure is due.
             self.set(phase=Phase.DEPART, depart_s=cand.depart_s if cand else self.obs.t_s)
             self.depart_if_due()
 
@@ -633,7 +693,8 @@ class _Decision:
             self.set(mission_started=True)
             self.record("mission_started", mission_id=self.state.stats.mission_id)
         elif steps.name == "resume":
-            self.set(phase=Phase.CRUISE, depart_s=None, hold_point=None, stopped=False)
+            self.set(phase=Phase.CRUISE, depart_s=None, hold_point=None, stopped=False,
+                     mission_started=True)  # fmt: skip
             self.record("depart", mission_id=self.state.stats.mission_id)
 
     def on_stop_step(self, a: SetMode, r: Result) -> None:
@@ -735,7 +796,7 @@ class _Decision:
                 self.upload(s.candidate)
             return
         if s.mission is not None:
-            check = self.check(*self.ground_route(s.mission.path_enu_m))
+            check = self.check(*self.ground_route(s.mission))
             self.set(last_risk=check.risk)
             if check.free:
                 if self.ctx.fly and not v.armed:
@@ -752,7 +813,7 @@ class _Decision:
     def start_flight(self) -> None:
         """Arm in an armable mode, then take off (module docstring)."""
         steps: list[Any] = []
-        if self.ap.arm_mode and self.obs.vehicle.mode != self.ap.arm_mode:
+        if self.ap.arm_mode and self.mode != self.ap.arm_mode:
             steps.append(SetMode(self.ap.arm_mode))
         steps.append(Arm())
         if self.ap.guided_takeoff:
@@ -801,7 +862,7 @@ class _Decision:
             newcomer=newcomer,
             route_enu_m=points,
             mission_seq=self.obs.vehicle.mission_seq,
-            mode=self.obs.vehicle.mode,
+            mode=self.mode,
             mission_id=s.stats.mission_id,
         )
         if not check.free:
@@ -848,7 +909,7 @@ class _Decision:
     def tick_depart(self) -> None:
         s = self.state
         point = s.mission.path_enu_m[0]
-        check = self.check(*self.hold_route(point, s.depart_s, s.mission.path_enu_m))
+        check = self.check(*self.hold_route(point, s.depart_s, s.mission))
         self.set(last_risk=check.risk, known_tracks=self.obs.picture.track_ids)
         if not check.free:
             self.record("trigger", free=False, bad_leg=check.bad_leg, risk=check.risk,
@@ -918,8 +979,8 @@ class _Decision:
     def replan_point(self) -> tuple[np.ndarray, float]:
         """P, and the vehicle time it can leave P at the earliest: far enough ahead that the
         vehicle, sent there, is still cruising when the new mission takes over (the measured
-        latency plus the braking distance); its own position when even the approach is unsafe
-        (it stops)."""
+        latency plus the braking distance); its own position when the approach or a hover at
+        P fails the check (it stops)."""
         s = self.state
         now = self.obs.t_s
         if s.mission is None or not self.in_flight():
@@ -928,7 +989,9 @@ class _Decision:
         points, _ = self.mission_route(s.mission)
         point, _ = along_route(points, self.speed * self.latency_s() + brake + 5.0)
         earliest = now + float(np.hypot(*(point - self.pos))) / self.speed
-        if not self.check(*self.hold_route(point, earliest, point[None, :])).free:
+        # The contingency: the approach to P and a hover there (loop.hold_check_s) pass.
+        hover = self.hold_route(point, earliest + self.cfg.loop.hold_check_s, None)
+        if not self.check(*hover).free:
             return self.pos.copy(), now + self.latency_s()
         return point, earliest
 
@@ -966,7 +1029,7 @@ class _Decision:
         self.set(phase=Phase.NO_ROUTE)
         if action == "rtl":
             self.record("no_path", reason=reason, action=action)
-            if self.obs.vehicle.mode != self.ap.rtl_mode:
+            if self.mode != self.ap.rtl_mode:
                 self.set(hold_point=None, replan=None)
                 self.run_steps("stop", [SetMode(self.ap.rtl_mode)])
             return

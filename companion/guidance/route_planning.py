@@ -15,18 +15,20 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from companion.airspace import Airspace
 from companion.config import PlanningConfig
 from planner.chance import allocate_risk, chi2_threshold
 from planner.obstacles import ConstantVelocityObstacle
 from planner.risk import RiskChecker
-from planner.rrt import PlannerConfig, path_times, plan_alternatives
+from planner.rrt import PlannerConfig, plan_alternatives
 from planner.scenario import ScenarioError, build_scenario
 
 
 @dataclass(frozen=True)
 class RoutePlan:
-    """A planned route, or the reason there is none. ``path_enu_m`` (N, 2), ``times_s`` (N,)
-    on the planner clock (vehicle time - epoch_s)."""
+    """A planned route, or the reason there is none: a timed path (``planner.timing``: a repeated
+    point is a hover, legs may be slower than cruise), ``path_enu_m`` (N, 2) with ``times_s``
+    (N,) on the planner clock (vehicle time - epoch_s)."""
 
     feasible: bool
     path_enu_m: np.ndarray
@@ -69,19 +71,27 @@ def plan_route(
     options: list[tuple[float, list[ConstantVelocityObstacle]]],
     cfg: PlanningConfig,
     seed: int = 0,
+    airspace: Airspace | None = None,
 ) -> RoutePlan:
     """CC-RRT* from start to the goal region, leaving the start at one of the offered epochs.
 
     ``options`` are (epoch_s, obstacles predicted from that epoch), earliest first; the epochs
     after the first are waits at the start. They are searched side by side in one budget
     (``planner.rrt.plan_alternatives``) and the route arriving first, wait included, is kept.
+    ``airspace``: zones the route keeps to, with the airspace's planning margin.
     """
+    airspace = airspace or Airspace()
     t0 = time.perf_counter()
     start = np.asarray(start_enu_m, float)[:2]
     goal = np.asarray(goal_enu_m, float)[:2]
     lo = np.minimum(start, goal) - cfg.margin_m
     hi = np.maximum(start, goal) + cfg.margin_m
     first_epoch = options[0][0]
+    diag = float(np.hypot(*(hi - lo)))
+    horizon_s = 4.0 * diag / cfg.cruise_speed_mps
+    # When the vehicle could be at the goal: from a straight flight there to the horizon.
+    earliest = float(np.hypot(*(goal - start))) / cfg.cruise_speed_mps
+    goal_times = np.linspace(earliest, max(horizon_s, earliest), 33)
     empty = RoutePlan(
         False, np.zeros((0, 2)), np.zeros(0), first_epoch, math.inf, 0.0, 0, len(options[0][1])
     )
@@ -92,14 +102,16 @@ def plan_route(
                 start,
                 goal,
                 cfg.goal_radius_m,
-                obstacles,
+                [replace(o, radius=o.radius + cfg.plan_margin_m) for o in obstacles],
                 cfg.risk_delta * cfg.plan_risk_fraction,
+                goal_times,
+                airspace.zones,
+                airspace.margin_m,
             )
             for _, obstacles in options
         ]
     except ScenarioError as exc:
         return replace(empty, reason=f"no route: {exc}", plan_time_s=time.perf_counter() - t0)
-    diag = float(np.hypot(*(hi - lo)))
     pcfg = PlannerConfig(
         iterations=cfg.max_iterations,
         time_budget_s=cfg.time_budget_s,
@@ -110,9 +122,10 @@ def plan_route(
         seed=seed,
         speed_mps=cfg.cruise_speed_mps,
         dt_s=cfg.check_dt_s,
-        horizon_s=4.0 * diag / cfg.cruise_speed_mps,
+        horizon_s=horizon_s,
         max_nodes=cfg.max_iterations + 1,
         work_rate_hz=cfg.work_rate_hz,
+        length_weight=cfg.length_weight,
     )
     waits = [epoch - first_epoch for epoch, _ in options]
     k, result = plan_alternatives(scenarios, pcfg, waits)
@@ -145,16 +158,20 @@ def check_route(
     times_s: np.ndarray,
     obstacles: list[ConstantVelocityObstacle],
     cfg: PlanningConfig,
+    airspace: Airspace | None = None,
 ) -> RouteCheck:
     """Is the route (flown at ``times_s`` on the obstacles' planner clock) clear of every grown
-    risk domain at the current allocation alpha_i = Delta / B? Exact, as in planning."""
+    risk domain at the current allocation alpha_i = Delta / B, and inside the airspace (at its
+    check margin)? Exact, as in planning."""
     pts = np.asarray(points_enu_m, float)[:, :2]
-    if not obstacles or len(pts) < 2:
+    airspace = airspace or Airspace()
+    if (not obstacles and not airspace) or len(pts) < 2:
         return RouteCheck(True, -1, 0.0, len(obstacles))
     horizon = float(times_s[-1]) + 2.0 * cfg.check_dt_s
     checker = RiskChecker.build(
-        obstacles, thresholds_for(obstacles, cfg.risk_delta), cfg.check_dt_s, horizon
-    )
+        obstacles, thresholds_for(obstacles, cfg.risk_delta), cfg.check_dt_s, horizon,
+        airspace.zones, airspace.check_margin_m,
+    )  # fmt: skip
     free, leg = checker.path_free(pts, times_s)
     return RouteCheck(
         free, leg, risk_bound(pts, times_s, obstacles, cfg.check_dt_s), len(obstacles)
@@ -185,11 +202,6 @@ def risk_bound(points: np.ndarray, times_s: np.ndarray, obstacles: list, dt_s: f
         reach = np.maximum(m - obs.radius / sigma_min, 0.0)
         total += float(np.exp(-0.5 * reach**2).max())
     return min(total, 1.0)
-
-
-def route_times(points_enu_m: np.ndarray, speed_mps: float, t0_s: float = 0.0) -> np.ndarray:
-    """Arrival times (s) flying the polyline at constant speed from t0_s."""
-    return path_times(np.asarray(points_enu_m, float)[:, :2], speed_mps, t0_s)
 
 
 def along_route(points_enu_m: np.ndarray, distance_m: float) -> tuple[np.ndarray, int]:

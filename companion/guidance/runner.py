@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from companion.airspace import Airspace, AirspaceError, from_fence_items, from_geojson
 from companion.config import CompanionConfig
 from companion.geodesy import EnuFrame
 from companion.guidance.events import EventLog, obstacle_records
@@ -162,12 +163,17 @@ class Companion:
         glat, glon, _ = self.goal_lla
         goal_enu = self.frame.to_enu(glat, glon, alt)[:2]
         autopilot = AUTOPILOTS.get(ap.flavor, AUTOPILOTS["ardupilot"])
+        airspace = self._airspace()
+        why = airspace.violation(goal_enu)
+        if why is not None:
+            raise AirspaceError(f"goal {list(self.goal_lla)} lies {why}: refusing to plan")
         self.ctx = Context(
-            self.cfg, autopilot, self.frame, home, goal_enu, self.cfg.loop.fly, listening_s
-        )
+            self.cfg, autopilot, self.frame, home, goal_enu, self.cfg.loop.fly, listening_s,
+            airspace,
+        )  # fmt: skip
         self.events.record(
             "connected", flavor=ap.flavor, home=list(home), goal=list(self.goal_lla),
-            goal_enu_m=goal_enu,
+            goal_enu_m=goal_enu, zones=[z.name for z in airspace.zones],
         )  # fmt: skip
 
     def _wait_home(self, deadline: float) -> tuple[float, float, float]:
@@ -208,6 +214,25 @@ class Companion:
             if items and (items[0].x or items[0].y):
                 self.vehicle.set_home(items[0].x * 1e-7, items[0].y * 1e-7, items[0].z)
 
+    def _airspace(self) -> Airspace:
+        """The vehicle's fence (mission type FENCE) and the configured fence file, as zones in
+        the home frame (companion/airspace.py)."""
+        p = self.cfg.planning
+        zones: list = []
+        if p.read_fence:
+            try:
+                items = self.missions.download(mavlink.MAV_MISSION_TYPE_FENCE)
+            except MissionError as exc:
+                log.warning("could not read the vehicle's fence (%s): planning without it", exc)
+                items = []
+            zones += from_fence_items(items, self.frame)
+        if p.fence_file:
+            zones += from_geojson(p.fence_file, self.frame)
+        if zones:
+            log.info("airspace: %d zones (%s), margin %.0f m", len(zones),
+                     ", ".join(f"{z.kind} {z.name}" for z in zones), p.fence_margin_m)  # fmt: skip
+        return Airspace(tuple(zones), p.fence_margin_m)
+
     def _goal_from_vehicle_mission(self) -> tuple[float, float, float]:
         items = [i for i in self.missions.download() if i.is_nav and (i.x or i.y)]
         if self.vehicle.flavor == "ardupilot":
@@ -246,6 +271,7 @@ class Companion:
             speed_mps=float(np.hypot(*ned_to_enu(s.vel_ned_mps)[:2])),
             mission_seq=s.mission_seq,
             alive=self.link.autopilot_alive,
+            mode_mono_s=s.mode_time_mono,
         )
         rate = max(self.clock.rate, 1e-3)
         return Observation(now, self.tb.monotonic(), rate, view, picture, results, report)
@@ -298,8 +324,9 @@ class Companion:
     def _plan(self, a: Plan) -> Result:
         options = [(epoch, list(obstacles)) for epoch, obstacles in a.options]
         route = self.executor.plan(
-            a.start_enu_m, self.ctx.goal_enu_m, options, self.cfg.planning, a.seed
-        )
+            a.start_enu_m, self.ctx.goal_enu_m, options, self.cfg.planning, a.seed,
+            self.ctx.airspace,
+        )  # fmt: skip
         self.tb.spent(route.clock_s)  # lock-step: the vehicle flew on while this was planned
         self.events.record(
             "plan",

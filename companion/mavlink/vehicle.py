@@ -59,6 +59,7 @@ class VehicleState:
     landed_state: int = 0  # EXTENDED_SYS_STATE (1 on ground, 2 in air)
     reached: tuple[int, ...] = ()
     position_time_mono: float = -1.0
+    mode_time_mono: float = -1.0  # timebase time of the HEARTBEAT that gave ``mode``
     statustext: tuple[str, ...] = field(default=())
 
     @property
@@ -126,6 +127,7 @@ class Vehicle:
                     s,
                     mode=mavutil.mode_string_v10(msg),
                     armed=bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
+                    mode_time_mono=self.link.timebase.monotonic(),
                 )
             elif kind == "GLOBAL_POSITION_INT":
                 s = replace(

@@ -20,9 +20,11 @@ autopilots differ, what each one does:
   ignored; re-request every ``rerequest_s``; 5 s without a message from the partner ends the
   transfer with STATUSTEXT "Operation timeout" and no ACK.
 
-Fence and rally (mission_type 1, 2): the sim enforces neither, so it reports them empty (a
-download gets MISSION_COUNT 0, a clear or an empty upload is ACCEPTED) and refuses a non-empty
-upload with MAV_MISSION_UNSUPPORTED rather than claim to hold a fence it would not respect.
+Fence (mission_type 1): the fence given with ``--fence`` (``sitl_tests.sim.fence``) is served
+to a download and enforced; rally points (2) are not kept. A download of either with none gets
+MISSION_COUNT 0; a clear or an empty upload is ACCEPTED, and a non-empty upload is refused with
+MAV_MISSION_UNSUPPORTED (the fence is the file's) rather than claim to hold what it would not
+respect.
 
 Protocol timers run on the sim clock, as an autopilot's SITL does under speed-up.
 """
@@ -126,6 +128,7 @@ class MissionServer:
         self.rerequest_s = rerequest_s
         self.max_items = max_items
         self.faults = faults
+        self.fence: list[mi.MissionItem] = []  # the FENCE mission (mission type 1), served as is
         self._reject_pending = faults.reject_upload
         self._stall_pending = faults.stall_upload
         self._uploads_started = 0
@@ -387,7 +390,8 @@ class MissionServer:
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
         mtype = getattr(msg, "mission_type", 0)
         if mtype != 0:
-            self.send(mavlink2.MAVLink_mission_count_message(sysid, compid, 0, mtype), key)
+            count = len(self.fence) if mtype == 1 else 0
+            self.send(mavlink2.MAVLink_mission_count_message(sysid, compid, count, mtype), key)
             return
         if self.upload is not None:
             if self.flavor.name == "ardupilot":
@@ -401,6 +405,12 @@ class MissionServer:
 
     def _on_request(self, key: ClientKey, msg) -> None:
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        if getattr(msg, "mission_type", 0) == 1 and 0 <= msg.seq < len(self.fence):
+            f = self.fence[msg.seq]
+            self.send(mavlink2.MAVLink_mission_item_int_message(
+                sysid, compid, f.seq, f.frame, f.command, 0, 1, f.param1, f.param2, f.param3,
+                f.param4, f.x, f.y, f.z, 1), key)  # fmt: skip
+            return
         if getattr(msg, "mission_type", 0) != 0:
             self._ack(key, sysid, compid, ERROR, msg.mission_type)
             return

@@ -30,6 +30,7 @@ from sitl_tests.sim import lockstep
 from sitl_tests.sim import traffic as tr
 from sitl_tests.sim.commands import Commands
 from sitl_tests.sim.faults import FaultChannel, FaultSpec, parse_faults
+from sitl_tests.sim.fence import fence_items, load_fence
 from sitl_tests.sim.flavors import FLAVORS, MAV_TYPE_QUADROTOR, PROTOCOL_ITEM_TIMEOUT_S
 from sitl_tests.sim.hostile import Flood, spoofed
 from sitl_tests.sim.link import ClientKey, Encoder, Link
@@ -93,6 +94,7 @@ def build_parser(prog: str | None) -> argparse.ArgumentParser:
     ap.add_argument("--flavor", choices=sorted(FLAVORS), default="ardupilot")
     ap.add_argument("--home", default=DEFAULT_HOME, help="LAT,LON,ALT (deg, deg, m AMSL)")
     ap.add_argument("--traffic", help="traffic JSON file (intruders)")
+    ap.add_argument("--fence", help="geofence JSON (ENU zones; sitl_tests/sim/fence.py), enforced")
     ap.add_argument("--speedup", type=float, default=1.0, help="sim time per wall time")
     ap.add_argument(
         "--lockstep",
@@ -186,6 +188,9 @@ class Sim:
             self.flavor, self.vehicle, self.server, self.streams, self.telemetry, self.send
         )
         self.params = Params(self.vehicle)
+        self.fence = load_fence(args.fence) if args.fence else []
+        self.server.fence = fence_items(self.fence, self.vehicle.enu_to_lla)
+        self.breached = False
         rng_hostile = np.random.default_rng(rng.integers(2**63))
         self.flood = None if faults.flood is None else Flood(*faults.flood, rng_hostile)
         self.traffic = tr.Traffic([])
@@ -301,9 +306,23 @@ class Sim:
                 self._send_adsb(report)
         while self.spoofs_due and self.spoofs_due[0][0] <= self.t_s + 1e-9:
             self._send_adsb(self.spoofs_due.pop(0)[1])
+        self._check_fence()
         if self.truth is not None and self.steps % TRUTH_EVERY_STEPS == 0:
             self._write_truth()
         self._drain_events()
+
+    def _check_fence(self) -> None:
+        """ArduCopter's FENCE_ACTION RTL (sitl_tests/sim/fence.py): a breach in flight is told
+        and answered with RTL, once per breach."""
+        v = self.vehicle
+        if not self.fence or not v.armed or v.landed:
+            return
+        hit = next((z for z in self.fence if z.breached(v.pos[0], v.pos[1])), None)
+        if hit is not None and not self.breached:
+            shape = "Polygon" if hit.polygon else "Circle"
+            v.events.append(("text", 0, f"{shape} fence breached"))
+            v.set_mode("RTL")
+        self.breached = hit is not None
 
     def _dispatch(self, key: ClientKey, msg: mavlink2.MAVLink_message) -> None:
         kind = msg.get_type()
@@ -431,6 +450,7 @@ class Sim:
                 "mode": v.mode,
                 "armed": v.armed,
                 "mission_seq": v.current_seq,
+                "fence_breach": self.breached,
             },
             "intruders": {},
         }

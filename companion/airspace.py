@@ -1,0 +1,174 @@
+"""The vehicle's own airspace: its geofence as deterministic zones for planning (ENU metres).
+
+Two sources, combined:
+
+* the fence the autopilot keeps (mission type FENCE, downloaded with the mission client):
+  MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION / _EXCLUSION (5001 / 5002; param1 = the polygon's
+  vertex count, its vertices in consecutive items), MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION /
+  _EXCLUSION (5003 / 5004; param1 = radius m). The return point (5000) is not a zone.
+* a fence file for vehicles that keep none: GeoJSON (WGS84 degrees, [lon, lat] as GeoJSON
+  orders them), a FeatureCollection of Polygon features and of Point features with a
+  ``radius_m`` property (circles); ``properties.kind`` is "exclusion" (default) or "inclusion".
+
+A route keeps ``margin_m`` from every boundary when planned (the fence's own margin plus the
+expected path deviation, ``planning.fence_margin_m``), and half of it when checked, so that a
+fresh route keeps passing its checks while the vehicle flies it a few metres off.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from companion.geodesy import EnuFrame
+from companion.mavlink.mission_items import MissionItem
+from planner.zones import Zone, zone_arrays, zones_point_ok
+
+FENCE_POLYGON_INCLUSION = 5001
+FENCE_POLYGON_EXCLUSION = 5002
+FENCE_CIRCLE_INCLUSION = 5003
+FENCE_CIRCLE_EXCLUSION = 5004
+FENCE_RETURN_POINT = 5000
+
+
+class AirspaceError(ValueError):
+    """A fence that cannot be used, or a goal it forbids; the message says which and where."""
+
+
+@dataclass(frozen=True)
+class Airspace:
+    """Zones in the home ENU frame and the margin (m) planning keeps from them."""
+
+    zones: tuple[Zone, ...] = ()
+    margin_m: float = 0.0
+
+    def __bool__(self) -> bool:
+        return bool(self.zones)
+
+    @property
+    def check_margin_m(self) -> float:
+        """The margin a route is checked at (half the planning margin: module docstring)."""
+        return 0.5 * self.margin_m
+
+    def violation(self, point_enu_m: np.ndarray, margin_m: float | None = None) -> str | None:
+        """Why the point (ENU m) breaks the airspace with the margin, or None when it keeps it."""
+        margin = self.margin_m if margin_m is None else margin_m
+        x, y = float(point_enu_m[0]), float(point_enu_m[1])
+        for z in self.zones:
+            if not zones_point_ok(zone_arrays([z], margin), x, y):
+                side = "inside" if z.kind == "exclusion" else "outside"
+                return f"{side} {z.kind} zone {z.name} (or within {margin:g} m of its edge)"
+        return None
+
+
+def from_fence_items(items: Sequence[MissionItem], frame: EnuFrame) -> tuple[Zone, ...]:
+    """Zones of a downloaded FENCE mission (module docstring); AirspaceError names the item."""
+    zones: list[Zone] = []
+    k = 0
+    while k < len(items):
+        it = items[k]
+        if it.command in (FENCE_POLYGON_INCLUSION, FENCE_POLYGON_EXCLUSION):
+            n = int(round(it.param1))
+            group = items[k : k + n]
+            if n < 3 or len(group) < n or any(g.command != it.command for g in group):
+                raise AirspaceError(
+                    f"fence item {it.seq}: a polygon of {n} vertices needs {n} consecutive "
+                    f"vertex items (command {it.command})"
+                )
+            lla = np.array([[g.x * 1e-7, g.y * 1e-7] for g in group])
+            enu = frame.to_enu(lla[:, 0], lla[:, 1], np.full(n, frame.alt0_m))[:, :2]
+            kind = "inclusion" if it.command == FENCE_POLYGON_INCLUSION else "exclusion"
+            zones.append(_zone(kind, f"fence item {it.seq}", polygon=enu))
+            k += n
+            continue
+        if it.command in (FENCE_CIRCLE_INCLUSION, FENCE_CIRCLE_EXCLUSION):
+            c = frame.to_enu(it.x * 1e-7, it.y * 1e-7, frame.alt0_m)[:2]
+            kind = "inclusion" if it.command == FENCE_CIRCLE_INCLUSION else "exclusion"
+            zones.append(_zone(kind, f"fence item {it.seq}", center=c, radius_m=it.param1))
+        elif it.command != FENCE_RETURN_POINT:
+            raise AirspaceError(f"fence item {it.seq}: command {it.command} is not a fence item")
+        k += 1
+    return tuple(zones)
+
+
+def fence_items(zones: Sequence[Zone], frame: EnuFrame) -> list[MissionItem]:
+    """FENCE mission items for zones (ENU m in ``frame``): the inverse of ``from_fence_items``,
+    in MAV_FRAME_GLOBAL_INT as both autopilots store them."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    items: list[MissionItem] = []
+    for z in zones:
+        inclusion = z.kind == "inclusion"
+        if z.polygon is not None:
+            cmd = FENCE_POLYGON_INCLUSION if inclusion else FENCE_POLYGON_EXCLUSION
+            lla = frame.to_lla(np.column_stack([z.polygon, np.zeros(len(z.polygon))]))
+            pts = [(lat, lon, float(len(z.polygon))) for lat, lon, _ in lla]
+        else:
+            cmd = FENCE_CIRCLE_INCLUSION if inclusion else FENCE_CIRCLE_EXCLUSION
+            lat, lon, _ = frame.to_lla(np.array([*z.center, 0.0]))
+            pts = [(lat, lon, z.radius_m)]
+        for lat, lon, p1 in pts:
+            items.append(
+                MissionItem(
+                    seq=len(items),
+                    frame=mavlink.MAV_FRAME_GLOBAL_INT,
+                    command=cmd,
+                    param1=p1,
+                    x=int(round(lat * 1e7)),
+                    y=int(round(lon * 1e7)),
+                    mission_type=mavlink.MAV_MISSION_TYPE_FENCE,
+                )  # fmt: skip
+            )
+    return items
+
+
+def from_geojson(path: str | Path, frame: EnuFrame) -> tuple[Zone, ...]:
+    """Zones of a GeoJSON fence file (module docstring); AirspaceError names the feature."""
+    try:
+        doc = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise AirspaceError(f"fence file {path}: cannot read: {exc}") from None
+    features = doc.get("features") if isinstance(doc, dict) else None
+    if not isinstance(features, list):
+        raise AirspaceError(f"fence file {path}: expected a FeatureCollection with 'features'")
+    zones = []
+    for i, f in enumerate(features):
+        where = f"fence file {path}: features[{i}]"
+        geom = f.get("geometry") if isinstance(f, dict) else None
+        props = (f.get("properties") or {}) if isinstance(f, dict) else {}
+        if not isinstance(geom, dict) or geom.get("type") not in ("Polygon", "Point"):
+            raise AirspaceError(f"{where}.geometry: expected a Polygon or a Point")
+        kind = props.get("kind", "exclusion")
+        name = str(props.get("name", f"features[{i}]"))
+        try:
+            coords = np.asarray(geom["coordinates"], dtype=float)
+        except (KeyError, TypeError, ValueError):
+            raise AirspaceError(f"{where}.geometry.coordinates: expected numbers") from None
+        if geom["type"] == "Polygon":
+            if coords.ndim != 3 or coords.shape[2] < 2:
+                raise AirspaceError(f"{where}.geometry.coordinates: expected [[[lon, lat], ...]]")
+            ring = coords[0, :, :2]
+            if len(ring) > 1 and np.allclose(ring[0], ring[-1]):
+                ring = ring[:-1]  # GeoJSON closes its rings
+            enu = frame.to_enu(ring[:, 1], ring[:, 0], np.full(len(ring), frame.alt0_m))[:, :2]
+            zones.append(_zone(kind, name, polygon=enu, where=where))
+        else:
+            if coords.shape[:1] != (2,) and coords.shape[:1] != (3,):
+                raise AirspaceError(f"{where}.geometry.coordinates: expected [lon, lat]")
+            radius = props.get("radius_m")
+            if not isinstance(radius, int | float):
+                raise AirspaceError(f"{where}.properties.radius_m: a circle needs its radius")
+            c = frame.to_enu(coords[1], coords[0], frame.alt0_m)[:2]
+            zones.append(_zone(kind, name, center=c, radius_m=float(radius), where=where))
+    return tuple(zones)
+
+
+def _zone(kind: str, name: str, where: str | None = None, **shape) -> Zone:
+    try:
+        return Zone(kind, name=name, **shape)
+    except ValueError as exc:
+        raise AirspaceError(f"{where or name}: {exc}") from None

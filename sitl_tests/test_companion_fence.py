@@ -1,0 +1,89 @@
+"""The vehicle's geofence over sockets: the companion reads it from the simulated autopilot
+(mission type FENCE), plans around an exclusion zone across the route with traffic at the same
+time, and refuses a goal the fence forbids (exit status 2, nothing uploaded). The sim enforces
+the fence as ArduCopter does (a breach: STATUSTEXT and RTL), from its own code."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from companion.apps.demo import DEFAULT_HOME, DemoScenario, run_demo, start_sim
+from companion.apps.run import main as companion_main
+from companion.config import CompanionConfig
+from companion.geodesy import EnuFrame
+
+# A wall 400 m north across the straight route, open at both ends, and the flying area.
+WALL = [[-250.0, 380.0], [250.0, 380.0], [250.0, 430.0], [-250.0, 430.0]]
+AREA = [[-600.0, -100.0], [600.0, -100.0], [600.0, 900.0], [-600.0, 900.0]]
+
+
+def _inside(poly, x, y) -> bool:
+    inside = False
+    for i in range(len(poly)):
+        (x1, y1), (x2, y2) = poly[i], poly[i - 1]
+        if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
+            inside = not inside
+    return inside
+
+
+def _fence(tmp_path, zones) -> str:
+    path = tmp_path / "fence.json"
+    path.write_text(json.dumps({"zones": zones}))
+    return str(path)
+
+
+def test_a_fenced_flight_goes_round_the_exclusion_zone_with_traffic(tmp_path):
+    fence = _fence(tmp_path, [{"polygon": WALL, "kind": "exclusion"},
+                              {"polygon": AREA, "kind": "inclusion"}])  # fmt: skip
+    sc = DemoScenario("demo_crossing.json", (0.0, 800.0), "ardupilot", fence=fence)
+    summary, truth, events, _ = run_demo(sc, 20.0, 1, CompanionConfig(), tmp_path, max_s=400.0)
+    assert summary["reached_goal"], summary
+    assert not summary["loss_of_separation"] and summary["unchecked_uploads"] == 0
+    connected = next(e for e in events if e["event"] == "connected")
+    assert len(connected["zones"]) == 2  # read from the vehicle, not given to the companion
+    flying = [r["ownship"] for r in truth if r["ownship"]["armed"]]
+    assert not any(o["fence_breach"] for o in flying)
+    assert "fence breached" not in (tmp_path / "sim.log").read_text()
+    assert not any(_inside(WALL, *o["enu_m"][:2]) for o in flying)
+    assert all(_inside(AREA, *o["enu_m"][:2]) for o in flying)
+    assert not any(o["mode"] == "RTL" for o in flying)
+    # It went round: at the wall's latitude the vehicle was east or west of it.
+    at_wall = [o["enu_m"][0] for o in flying if 380.0 <= o["enu_m"][1] <= 430.0]
+    assert at_wall and min(abs(x) for x in at_wall) > 250.0
+
+
+def test_the_sim_enforces_its_fence_when_a_route_crosses_it(tmp_path):
+    """The check the test above relies on can fail: with the companion told nothing of the
+    fence (read_fence off), the straight route flies into the wall and the sim breaches."""
+    from dataclasses import replace
+
+    fence = _fence(tmp_path, [{"polygon": WALL, "kind": "exclusion"}])
+    cfg = CompanionConfig()
+    cfg = replace(cfg, planning=replace(cfg.planning, read_fence=False))
+    sc = DemoScenario(None, (0.0, 800.0), "ardupilot", fence=fence)
+    summary, truth, _, _ = run_demo(sc, 20.0, 1, cfg, tmp_path, max_s=200.0)
+    assert not summary["reached_goal"]
+    assert any(r["ownship"]["fence_breach"] for r in truth)
+    assert "Polygon fence breached" in (tmp_path / "sim.log").read_text()
+    assert truth[-1]["ownship"]["mode"] == "RTL"
+
+
+def test_a_goal_inside_an_exclusion_zone_is_refused_with_status_2(tmp_path, capsys):
+    frame = EnuFrame(*DEFAULT_HOME)
+    fence = _fence(tmp_path, [{"circle": {"center": [0.0, 800.0], "radius": 60.0}}])
+    home = ",".join(str(x) for x in DEFAULT_HOME)
+    sim, port = start_sim(["--flavor", "ardupilot", f"--home={home}", "--speedup", "5",
+                           "--fence", fence], tmp_path)  # fmt: skip
+    try:
+        lat, lon, _ = frame.to_lla(np.array([10.0, 790.0, 0.0]))
+        status = companion_main(
+            ["--connect", f"udpout:127.0.0.1:{port}", "--goal", f"{lat},{lon},30"]
+        )
+    finally:
+        sim.stop()
+    assert status == 2
+    err = capsys.readouterr().err
+    assert "inside exclusion zone" in err and "refusing to plan" in err
+    assert "MISSION_COUNT" not in (tmp_path / "sim.log").read_text()  # nothing uploaded
