@@ -125,10 +125,11 @@ def test_lossy_link_and_a_rejected_upload(tmp_path):
     failures = [e for e in events if e["event"] == "upload_failed"]
     # The refusal's MISSION_ACK is itself lost one time in five: then the client's resent
     # MISSION_COUNT starts a fresh upload (as ArduPilot takes it) and no failure is seen. A
-    # refusal that arrives is recorded as one, with the vehicle's reason.
+    # refusal that arrives is recorded as one, with the vehicle's reason (the injected
+    # MAV_MISSION_ERROR, or OPERATION_CANCELLED when a lossy upload times out on ArduPilot).
     assert all(f["error"].startswith("mission ") for f in failures), failures
     refused = [f for f in failures if "rejected by the vehicle" in f["error"]]
-    assert all("MAV_MISSION_ERROR" in f["error"] for f in refused), refused
+    assert all("[MAV_MISSION_" in f["error"] for f in refused), refused
     assert summary["uploads"] >= 1 and summary["unchecked_uploads"] == 0
     assert not summary["loss_of_separation"]
     assert _auto_deviation_m(truth, events) < 15.0

@@ -237,6 +237,37 @@ def test_companion_flies_to_the_goal_around_an_intruder(tmp_path, flavor, encoun
         assert plans and plans[0]["obstacles"] >= 1
 
 
+@pytest.mark.parametrize("flavor", FLAVORS)
+def test_a_fenced_flight_keeps_out_of_the_exclusion_zone(tmp_path, flavor):
+    """The autopilot's own fence (uploaded as its FENCE mission and enabled, breach -> RTL): a
+    wall across the straight route, the crossing intruder at the same time. The companion reads
+    the fence from the vehicle, flies round the wall to the goal, and the autopilot never
+    reports a breach; positions from its own GLOBAL_POSITION_INT."""
+    _needs(flavor)
+    wall = [[-250.0, 330.0], [250.0, 330.0], [250.0, 380.0], [-250.0, 380.0]]
+    fence = tmp_path / "fence.json"
+    fence.write_text(json.dumps({"zones": [{"polygon": wall, "kind": "exclusion"}]}))
+    scenario = DemoScenario("demo_crossing.json", (0.0, 700.0), flavor, fence=str(fence))
+    summary, truth, events, _ = run_demo(
+        scenario, SPEEDUP, 1, CompanionConfig(), tmp_path, max_s=400.0,
+        autopilot=f"{flavor}-sitl",
+    )  # fmt: skip
+    _check_flight(summary, truth, events)
+    connected = next(e for e in events if e["event"] == "connected")
+    assert len(connected["zones"]) == 1  # read back from the autopilot
+    texts = [t for r in truth for t in r.get("statustext", [])]
+    # ArduCopter says "PreArm: Fence enabled, need position estimate" until its EKF has a
+    # position (the companion's arming is retried); a breach would say "breach".
+    assert not [t for t in texts if "breach" in t.lower()], texts
+    flying = [r["ownship"] for r in truth if r["ownship"]["armed"]]
+    assert not any(o["mode"] == "RTL" for o in flying)
+    east, north = (np.array([o["enu_m"][k] for o in flying]) for k in (0, 1))
+    inside = (np.abs(east) < 250.0) & (north > 330.0) & (north < 380.0)
+    assert not inside.any()
+    at_wall = np.abs(east[(north > 330.0) & (north < 380.0)])
+    print(f"{flavor}: closest to the wall's end while beside it: {at_wall.min() - 250.0:.1f} m")
+
+
 def test_companion_starts_and_flies_through_30_percent_loss_each_way(tmp_path):
     """A relay that drops 30 % of the messages each way between the companion and ArduCopter:
     connected (autopilot, position, home) within 30 s, then the flight to the goal."""

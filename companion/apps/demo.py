@@ -209,7 +209,7 @@ def run_demo(
                                  rerequest_s, on_done, lockstep, goal, pace)  # fmt: skip
     else:
         stats, events = _fly_real(autopilot.removesuffix("-sitl"), traffic, truth_path, speedup,
-                                  seed, cfg, workdir, goal)  # fmt: skip
+                                  seed, cfg, workdir, goal, sc.fence)  # fmt: skip
     truth = read_truth(truth_path)
     goal = np.asarray(sc.goal_enu_m)
     return summarize(truth, stats, goal, cfg, events), truth, events, goal
@@ -259,13 +259,16 @@ def _fly_sim(sc, traffic, truth_path, speedup, seed, cfg, workdir, faults, rereq
     return stats, companion.events.events
 
 
-def _fly_real(flavor, traffic, truth_path, speedup, seed, cfg, workdir, goal):
-    """A flight against a real autopilot's SITL, with traffic injected on its second link."""
+def _fly_real(flavor, traffic, truth_path, speedup, seed, cfg, workdir, goal, fence=None):
+    """A flight against a real autopilot's SITL, with traffic injected on its second link
+    (and the scenario's fence, if any, installed on the autopilot first)."""
     from sitl_tests.sim.autopilots import start_autopilot
 
     sitl = start_autopilot(flavor, workdir / flavor, speedup, home=DEFAULT_HOME)
     injector = None
     try:
+        if fence is not None:
+            install_fence(sitl.companion_url, flavor, fence, cfg)
         cmd = [sys.executable, "-m", "sitl_tests.sim.inject", "--connect", sitl.harness_url,
                "--truth", str(truth_path), "--seed", str(seed)]  # fmt: skip
         if traffic is not None:
@@ -280,6 +283,35 @@ def _fly_real(flavor, traffic, truth_path, speedup, seed, cfg, workdir, goal):
             injector.stop()
         sitl.stop()
     return stats, companion.events.events
+
+
+def install_fence(url: str, flavor: str, fence_path: str, cfg: CompanionConfig) -> None:
+    """Upload a fence file (``sitl_tests/sim/fence.py``'s ENU zones around DEFAULT_HOME) to a
+    real autopilot as its FENCE mission and enable it: ArduCopter FENCE_TYPE 4 (polygons and
+    the fence items' circles only: its default also has a 300 m circle round home) and
+    FENCE_ENABLE 1, breach action its default RTL; PX4 GF_ACTION 3 (RTL)."""
+    from companion.airspace import fence_items
+    from companion.geodesy import EnuFrame
+    from companion.mavlink.link import mavlink
+    from companion.mavlink.mission_client import MissionClient
+    from companion.mavlink.params import set_param
+    from planner.scenario import zone_from_dict
+
+    doc = json.loads(Path(fence_path).read_text())
+    zones = [zone_from_dict(z, i) for i, z in enumerate(doc["zones"])]
+    link = MavLink(replace(cfg.link, connect=url)).start()
+    try:
+        link.wait_autopilot(60.0)
+        items = fence_items(zones, EnuFrame(*DEFAULT_HOME))
+        MissionClient(link).upload(items, mavlink.MAV_MISSION_TYPE_FENCE)
+        int8 = mavlink.MAV_PARAM_TYPE_INT8
+        if flavor == "ardupilot":
+            set_param(link, "FENCE_TYPE", 4, int8)
+            set_param(link, "FENCE_ENABLE", 1, int8)
+        else:
+            set_param(link, "GF_ACTION", 3, mavlink.MAV_PARAM_TYPE_INT32)
+    finally:
+        link.close()
 
 
 def main(argv: list[str] | None = None, prog: str | None = None, command: str | None = None) -> int:

@@ -55,6 +55,7 @@ class Injector:
         self.next_truth_s = 0.0
         self.own: dict = {}
         self.mode, self.armed, self.seq = "", False, -1
+        self.texts: list[str] = []  # the autopilot's STATUSTEXT since the last truth record
         self.autopilot: tuple[int, int] | None = None
         self.stop = False
         self.next_heartbeat = 0.0
@@ -107,6 +108,8 @@ class Injector:
             self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
         elif kind == "MISSION_CURRENT":
             self.seq = int(msg.seq)
+        elif kind == "STATUSTEXT":
+            self.texts.append(msg.text.rstrip("\x00") if isinstance(msg.text, str) else "")
         elif kind == "GLOBAL_POSITION_INT" and self.home is not None:
             lat, lon, alt = msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3
             enu = self._lla_to_enu(lat, lon, alt)
@@ -179,7 +182,8 @@ class Injector:
         if not self.own:
             return
         rec = {"t_sim_s": round(boot_s, 3), "time_unix": round(time.time(), 3),
-               "ownship": self.own, "intruders": {}}  # fmt: skip
+               "ownship": self.own, "intruders": {}, "statustext": self.texts}  # fmt: skip
+        self.texts = []
         t = self.traffic.time(boot_s) if self.traffic is not None else None
         for intr in self.traffic.intruders if t is not None else []:
             if not intr.active(t):
