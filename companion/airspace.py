@@ -65,6 +65,16 @@ class Airspace:
         return None
 
 
+def zone_record(z: Zone) -> dict:
+    """A zone as the event log keeps it (ENU m): name, kind, and polygon or circle."""
+    rec: dict = {"name": z.name, "kind": z.kind}
+    if z.polygon is not None:
+        rec["polygon"] = np.round(z.polygon, 2).tolist()
+    else:
+        rec["circle"] = {"center": np.round(z.center, 2).tolist(), "radius": z.radius_m}
+    return rec
+
+
 def from_fence_items(items: Sequence[MissionItem], frame: EnuFrame) -> tuple[Zone, ...]:
     """Zones of a downloaded FENCE mission (module docstring); AirspaceError names the item."""
     zones: list[Zone] = []

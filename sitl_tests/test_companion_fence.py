@@ -9,14 +9,22 @@ import json
 
 import numpy as np
 
-from companion.apps.demo import DEFAULT_HOME, DemoScenario, run_demo, start_sim
+from companion.apps.demo import (
+    DEFAULT_HOME,
+    SCENARIO_DIR,
+    SCENARIOS,
+    DemoScenario,
+    run_demo,
+    start_sim,
+)
 from companion.apps.run import main as companion_main
 from companion.config import CompanionConfig
 from companion.geodesy import EnuFrame
 
-# A wall 400 m north across the straight route, open at both ends, and the flying area.
-WALL = [[-250.0, 380.0], [250.0, 380.0], [250.0, 430.0], [-250.0, 430.0]]
-AREA = [[-600.0, -100.0], [600.0, -100.0], [600.0, 900.0], [-600.0, 900.0]]
+# The shipped `fenced` demo scenario's fence: a wall 400 m north across the straight route,
+# open at both ends, inside the flying area.
+_FENCE = json.loads((SCENARIO_DIR / SCENARIOS["fenced"].fence).read_text())["zones"]
+WALL, AREA = _FENCE[0]["polygon"], _FENCE[1]["polygon"]
 
 
 def _inside(poly, x, y) -> bool:
@@ -35,10 +43,10 @@ def _fence(tmp_path, zones) -> str:
 
 
 def test_a_fenced_flight_goes_round_the_exclusion_zone_with_traffic(tmp_path):
-    fence = _fence(tmp_path, [{"polygon": WALL, "kind": "exclusion"},
-                              {"polygon": AREA, "kind": "inclusion"}])  # fmt: skip
-    sc = DemoScenario("demo_crossing.json", (0.0, 800.0), "ardupilot", fence=fence)
-    summary, truth, events, _ = run_demo(sc, 20.0, 1, CompanionConfig(), tmp_path, max_s=400.0)
+    assert _FENCE[0]["kind"] == "exclusion" and _FENCE[1]["kind"] == "inclusion"
+    summary, truth, events, _ = run_demo(
+        "fenced", 20.0, 1, CompanionConfig(), tmp_path, max_s=400.0
+    )
     assert summary["reached_goal"], summary
     assert not summary["loss_of_separation"] and summary["unchecked_uploads"] == 0
     connected = next(e for e in events if e["event"] == "connected")

@@ -64,6 +64,13 @@ SCENARIOS = {
         "three ADS-B aircraft and another MAVLink vehicle",
     ),
     "empty": DemoScenario(None, (300.0, 600.0), "ardupilot", "no traffic"),
+    "fenced": DemoScenario(
+        "demo_crossing.json",
+        (0.0, 800.0),
+        "ardupilot",
+        "the crossing intruder, and a fence with a no-fly wall across the route",
+        fence="fence_wall.json",
+    ),
 }
 
 
@@ -223,7 +230,7 @@ def _fly_sim(sc, traffic, truth_path, speedup, seed, cfg, workdir, faults, rereq
     if traffic is not None:
         args += ["--traffic", str(traffic)]
     if sc.fence is not None:
-        args += ["--fence", str(sc.fence)]
+        args += ["--fence", str(SCENARIO_DIR / sc.fence)]
     if faults:
         args += ["--faults", faults]
     if rerequest_s is not None:
@@ -268,7 +275,7 @@ def _fly_real(flavor, traffic, truth_path, speedup, seed, cfg, workdir, goal, fe
     injector = None
     try:
         if fence is not None:
-            install_fence(sitl.companion_url, flavor, fence, cfg)
+            install_fence(sitl.companion_url, flavor, str(SCENARIO_DIR / fence), cfg)
         cmd = [sys.executable, "-m", "sitl_tests.sim.inject", "--connect", sitl.harness_url,
                "--truth", str(truth_path), "--seed", str(seed)]  # fmt: skip
         if traffic is not None:

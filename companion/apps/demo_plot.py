@@ -95,6 +95,22 @@ def plot_demo(
         if e["event"] == "replan":
             q = np.asarray(e["replan_point_enu_m"])
             ax.plot(*q, "s", color="gray", ms=5, label=None)
+    connected = next((e for e in events if e["event"] == "connected"), {})
+    labelled: set[str] = set()
+    for z in connected.get("zones", []):
+        label = None if z["kind"] in labelled else f"fence: {z['kind']} zone (the vehicle's)"
+        labelled.add(z["kind"])
+        if "polygon" in z:
+            ring = np.asarray(z["polygon"] + z["polygon"][:1], float)
+        else:
+            th = np.linspace(0.0, 2.0 * np.pi, 100)
+            c, r = np.asarray(z["circle"]["center"]), z["circle"]["radius"]
+            ring = c + r * np.column_stack([np.cos(th), np.sin(th)])
+        if z["kind"] == "exclusion":
+            ax.fill(ring[:, 0], ring[:, 1], facecolor="0.6", edgecolor="0.3", hatch="//",
+                    alpha=0.6, label=label)  # fmt: skip
+        else:
+            ax.plot(ring[:, 0], ring[:, 1], color="tab:blue", lw=1.5, label=label)
     ax.plot(own[:, 0], own[:, 1], "-", color="black", lw=2.0, label="flown (truth)")
     ids = sorted({tid for r in flying for tid in r["intruders"]})
     extent = [own, goal_enu[None, :]]

@@ -32,7 +32,13 @@ from typing import Any
 
 import numpy as np
 
-from companion.airspace import Airspace, AirspaceError, from_fence_items, from_geojson
+from companion.airspace import (
+    Airspace,
+    AirspaceError,
+    from_fence_items,
+    from_geojson,
+    zone_record,
+)
 from companion.config import CompanionConfig
 from companion.geodesy import EnuFrame
 from companion.guidance.events import EventLog, obstacle_records
@@ -173,7 +179,7 @@ class Companion:
         )  # fmt: skip
         self.events.record(
             "connected", flavor=ap.flavor, home=list(home), goal=list(self.goal_lla),
-            goal_enu_m=goal_enu, zones=[z.name for z in airspace.zones],
+            goal_enu_m=goal_enu, zones=[zone_record(z) for z in airspace.zones],
         )  # fmt: skip
 
     def _wait_home(self, deadline: float) -> tuple[float, float, float]:
