@@ -191,8 +191,9 @@ def no_route_s(events: list[dict]) -> float:
 
 
 def loss_samples(truth: list[dict], radius_m: float) -> tuple[int, int]:
-    """(samples with some intruder within the protected radius, samples) while armed: the
-    per-instant rate that the bound speaks of."""
+    """(samples with some intruder within the protected radius, samples) while armed (on the
+    ground before take-off too): a per-instant rate, beside the per-instant bound over each
+    plan's committed horizon."""
     lost = n = 0
     for r in truth:
         if not r["ownship"].get("armed"):
@@ -289,7 +290,7 @@ def main() -> int:
     samples = sum(r["loss_samples"][1] for rs in runs.values() for r in rs)
     ci_t = binomtest(lost, samples).proportion_ci(0.95, method="exact")
     print(
-        f"\nper instant (0.1 s truth samples in the air): loss of separation in {lost} of "
+        f"\nper instant (0.1 s truth samples while armed): loss of separation in {lost} of "
         f"{samples} (95 % CI {ci_t.low:.5f}-{ci_t.high:.5f}; samples of one flight are not "
         f"independent, so this interval is optimistic)"
     )

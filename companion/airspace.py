@@ -26,7 +26,7 @@ import numpy as np
 
 from companion.geodesy import EnuFrame
 from companion.mavlink.mission_items import MissionItem
-from planner.zones import Zone, zone_arrays, zones_point_ok
+from planner.zones import Zone, zone_violation
 
 FENCE_POLYGON_INCLUSION = 5001
 FENCE_POLYGON_EXCLUSION = 5002
@@ -56,13 +56,9 @@ class Airspace:
 
     def violation(self, point_enu_m: np.ndarray, margin_m: float | None = None) -> str | None:
         """Why the point (ENU m) breaks the airspace with the margin, or None when it keeps it."""
-        margin = self.margin_m if margin_m is None else margin_m
-        x, y = float(point_enu_m[0]), float(point_enu_m[1])
-        for z in self.zones:
-            if not zones_point_ok(zone_arrays([z], margin), x, y):
-                side = "inside" if z.kind == "exclusion" else "outside"
-                return f"{side} {z.kind} zone {z.name} (or within {margin:g} m of its edge)"
-        return None
+        return zone_violation(
+            self.zones, self.margin_m if margin_m is None else margin_m, point_enu_m
+        )
 
 
 def zone_record(z: Zone) -> dict:

@@ -23,9 +23,10 @@ checked against obstacles N(mu_i(t), Sigma_i(t)) predicted by the tracker from i
    Delta, with the full predicted covariance (Eq. 11 at each instant, not over the whole path:
    the paper's bound is per time step).
 2. Beyond T_c the route is checked against Sigma_i frozen at its value at t0 + T_c
-   (``GaussianObstacle.cov_cap_s``). That is a nominal check, not a probability bound: it keeps
-   the route clear of where the traffic is going, and it is re-checked with fresh reports
-   (every report and every monitor tick) before any of it enters a committed horizon.
+   (``ConstantVelocityObstacle.cov_cap_s``). That is a nominal check, not a probability
+   bound: it keeps the route clear of where the traffic is going, and it is re-checked with
+   fresh reports (every report and every monitor tick) before any of it enters a committed
+   horizon.
 3. Contingency. When a re-check fails, the vehicle is sent to hold at a point P ahead whose
    approach and a hover there (the companion's ``loop.hold_check_s``, 30 s) pass the check; a
    replan departs from P. So the committed part

@@ -1,4 +1,5 @@
-"""The chance-constraint checker: is a state, a motion, a path free of every risk domain?
+"""The chance-constraint checker: is a state, a motion, a path free of every risk domain (and
+inside the deterministic zones, ``planner.zones``)?
 
 This is the planner's validity checker and motion validator (in OMPL's sense): the searches in
 ``planner.rrt`` never know why a motion is unsafe, they only ask this module.
@@ -289,7 +290,8 @@ class RiskChecker:
         )
 
     def edge_free(self, a: np.ndarray, b: np.ndarray, ta: float, tb: float) -> bool:
-        """The straight motion a (at ta s) -> b (at tb s) is clear of every grown risk domain."""
+        """The straight motion a (at ta s) -> b (at tb s) is clear of every grown risk domain
+        and keeps to the zones (``motion_free``)."""
         return bool(
             motion_free(
                 self.arrays(),

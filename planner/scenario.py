@@ -27,7 +27,7 @@ import numpy as np
 from planner.chance import allocate_risk, chi2_threshold
 from planner.geometry import point_distance_to_ellipse
 from planner.obstacles import ConstantVelocityObstacle, GaussianObstacle, Obstacle
-from planner.zones import Zone, point_in_zones, zone_arrays
+from planner.zones import Zone, zone_violation
 
 
 class ScenarioError(ValueError):
@@ -198,14 +198,10 @@ def build_scenario(
     if not (np.isfinite(zone_margin_m) and zone_margin_m >= 0.0):
         raise ScenarioError(f"zone_margin: must be >= 0, got {zone_margin_m}")
     zones = tuple(zones)
-    for i, z in enumerate(zones):
-        for name, p in (("start", s), ("goal", g)):
-            if not point_in_zones(zone_arrays([z], zone_margin_m), p):
-                side = "inside" if z.kind == "exclusion" else "outside"
-                raise ScenarioError(
-                    f"{name}: {p.tolist()} lies {side} {z.kind} zone {z.name or f'zones[{i}]'}"
-                    f" (or within its margin of {zone_margin_m:g} m)"
-                )
+    for name, p in (("start", s), ("goal", g)):
+        why = zone_violation(zones, zone_margin_m, p)
+        if why is not None:
+            raise ScenarioError(f"{name}: {p.tolist()} lies {why}")
     scenario = Scenario(b, s, g, goal_radius, obstacles, alphas, delta, zones, zone_margin_m)
     at_goal = np.zeros(1) if goal_times_s is None else np.asarray(goal_times_s, float)
     for i, (obs, k) in enumerate(zip(obstacles, scenario.thresholds, strict=True)):

@@ -4,9 +4,10 @@ numba compiles a kernel lazily, on its first call with a new type signature, and
 the interpreter for seconds: inside a planning budget it eats the budget, and beside a MAVLink
 receive thread it starves the link. ``warm_up()`` runs every entry point once with the argument
 types planning uses (static and moving obstacles, CC-RRT* and CC-RRT, with and without the Eq. 5
-penalty, shortcutting, exact checks), so no later call compiles; ``tests/test_warmup.py`` checks
-that a plan afterwards adds no signature to any kernel. The first run after an install (or a
-change to a kernel) compiles and writes the cache, later runs load it in about a second.
+penalty, shortcutting, exact checks, deterministic zones), so no later call compiles;
+``tests/test_warmup.py`` checks that a plan afterwards adds no signature to any kernel. The
+first run after an install (or a change to a kernel) compiles and writes the cache, later runs
+load it in about a second.
 
 ``warm_up(announce=...)`` prints one line to ``announce`` if the work takes more than
 ``announce_after_s`` (a cold cache), and how long it took when done. ``extra`` exercises
@@ -32,6 +33,7 @@ def _exercise() -> None:
     from planner.risk import RiskChecker
     from planner.rrt import PlannerConfig, plan, plan_alternatives
     from planner.scenario import build_scenario
+    from planner.zones import Zone
 
     static = GaussianObstacle(np.array([30.0, 60.0]), np.diag([20.0, 10.0]), radius=2.0)
     crosser = ConstantVelocityObstacle(
@@ -48,6 +50,17 @@ def _exercise() -> None:
         plan_alternatives([sc, sc], PlannerConfig(iterations=200, speed_mps=5.0), [0.0, 5.0])
         checker = RiskChecker.for_scenario(sc, 0.5, 60.0)
         checker.path_free(np.array([[0.0, 0.0], [40.0, 120.0]]), np.array([0.0, 30.0]))
+    zones = [
+        Zone("exclusion", polygon=np.array([[-20.0, 80.0], [60.0, 80.0], [60.0, 90.0]])),
+        Zone("exclusion", center=np.array([100.0, 100.0]), radius_m=10.0),
+        Zone(
+            "inclusion",
+            polygon=np.array([[-50.0, -50.0], [150.0, -50.0], [150.0, 150.0], [-50.0, 150.0]]),
+        ),
+    ]
+    sc = build_scenario(bounds, [0.0, 0.0], [40.0, 20.0], 2.0, [crosser], 0.05,
+                        np.array([5.0, 10.0]), zones, 2.0)  # fmt: skip
+    plan(sc, PlannerConfig(iterations=300, seed=1, speed_mps=5.0))
     from planner.geometry import point_distance_to_ellipse, segment_hits_ellipse
 
     point_distance_to_ellipse(np.zeros(2), np.ones(2), np.eye(2))

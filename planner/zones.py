@@ -73,7 +73,7 @@ def _self_intersecting(p: np.ndarray) -> bool:
     for i in range(n):
         a, b = p[i], p[(i + 1) % n]
         for j in range(i + 1, n):
-            if j == i or (j + 1) % n == i or j == (i + 1) % n:
+            if (j + 1) % n == i or j == (i + 1) % n:
                 continue  # neighbours share a vertex
             if _seg_seg_dist(a[0], a[1], b[0], b[1], *p[j], *p[(j + 1) % n]) == 0.0:
                 return True
@@ -172,20 +172,38 @@ def zones_point_ok(zones, x: float, y: float) -> bool:
 @njit(cache=True, nogil=True)
 def zones_segment_ok(zones, ax: float, ay: float, bx: float, by: float) -> bool:
     """The segment a -> b keeps to every zone with its margin (module docstring)."""
-    if not (zones_point_ok(zones, ax, ay) and zones_point_ok(zones, bx, by)):
-        return False
+    # Every edge farther than the margin (this covers both endpoints' distances too): the
+    # segment crosses no boundary, so b's side of each polygon is the whole segment's.
     edges, margin = zones[Z_EDGES], zones[Z_MARGIN]
     for e in range(edges.shape[0]):
         d = _seg_seg_dist(ax, ay, bx, by, edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3])
         if d <= margin:
             return False
+    verts, start, pkind = zones[Z_VERTS], zones[Z_START], zones[Z_PKIND]
+    for k in range(pkind.shape[0]):
+        if _inside(verts, start[k], start[k + 1], bx, by) != (pkind[k] == 1):
+            return False
     circles, ckind = zones[Z_CIRCLES], zones[Z_CKIND]
     for c in range(ckind.shape[0]):
-        if ckind[c] == 0:
-            d = _seg_point_dist(ax, ay, bx, by, circles[c, 0], circles[c, 1])
-            if d <= circles[c, 2] + margin:
-                return False
+        cx, cy, r = circles[c, 0], circles[c, 1], circles[c, 2]
+        if ckind[c] == 0 and _seg_point_dist(ax, ay, bx, by, cx, cy) <= r + margin:
+            return False
+        if ckind[c] == 1 and max(math.hypot(ax - cx, ay - cy), math.hypot(bx - cx, by - cy)) >= (
+            r - margin
+        ):
+            return False
     return True
+
+
+def zone_violation(zones: Sequence[Zone], margin_m: float, point: np.ndarray) -> str | None:
+    """Why ``point`` breaks the first zone it breaks (with the margin), or None."""
+    x, y = float(point[0]), float(point[1])
+    for i, z in enumerate(zones):
+        if not zones_point_ok(zone_arrays([z], margin_m), x, y):
+            side = "inside" if z.kind == "exclusion" else "outside"
+            name = z.name or f"zones[{i}]"
+            return f"{side} {z.kind} zone {name} (or within {margin_m:g} m of its edge)"
+    return None
 
 
 def path_in_zones(zones: tuple, points: np.ndarray) -> int:

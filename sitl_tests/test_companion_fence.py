@@ -20,6 +20,7 @@ from companion.apps.demo import (
 from companion.apps.run import main as companion_main
 from companion.config import CompanionConfig
 from companion.geodesy import EnuFrame
+from sitl_tests.sim.fence import SimZone
 
 # The shipped `fenced` demo scenario's fence: a wall 400 m north across the straight route,
 # open at both ends, inside the flying area.
@@ -28,12 +29,7 @@ WALL, AREA = _FENCE[0]["polygon"], _FENCE[1]["polygon"]
 
 
 def _inside(poly, x, y) -> bool:
-    inside = False
-    for i in range(len(poly)):
-        (x1, y1), (x2, y2) = poly[i], poly[i - 1]
-        if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
-            inside = not inside
-    return inside
+    return SimZone("exclusion", tuple(map(tuple, poly))).inside(x, y)
 
 
 def _fence(tmp_path, zones) -> str:

@@ -230,8 +230,9 @@ def test_companion_flies_to_the_goal_around_an_intruder(tmp_path, flavor, encoun
         autopilot=f"{flavor}-sitl",
     )  # fmt: skip
     _check_flight(summary, truth, events)
-    assert summary["replans"] >= (0 if encounter == "parked" else 1), summary
-    if encounter == "parked":
+    if encounter == "crossing":
+        assert summary["replans"] >= 1, summary
+    else:
         # The intruder was there before take-off: the first route already goes around it.
         plans = [e for e in events if e["event"] == "plan"]
         assert plans and plans[0]["obstacles"] >= 1

@@ -12,17 +12,19 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from companion.airspace import Airspace
 from companion.config import PlanningConfig
 from companion.guidance.route_planning import check_route, plan_route
 from companion.traffic import tracking
-from planner import geometry, optimum, risk, tree
+from planner import geometry, optimum, risk, tree, zones
 from planner.obstacles import ConstantVelocityObstacle
 from planner.warmup import warm_up
+from planner.zones import Zone
 
 
 def _signatures() -> dict[str, int]:
     out = {}
-    for module in (tree, risk, geometry, optimum, tracking):
+    for module in (tree, risk, geometry, optimum, zones, tracking):
         for name in dir(module):
             f = getattr(module, name)
             if isinstance(f, numba.core.registry.CPUDispatcher):
@@ -51,6 +53,14 @@ def test_nothing_compiles_after_the_warm_up():
                        cfg, seed=4)  # fmt: skip
     assert route.feasible and route.iterations > 0
     check_route(np.array([[0.0, 0.0], [0.0, 800.0]]), np.array([0.0, 80.0]), crossers, cfg)
+    # A fenced vehicle: the fence's zones made, a replan round a wall, a check inside it.
+    wall = Zone("exclusion", polygon=np.array([[-200, 380], [200, 380], [200, 420], [-200, 420]]))
+    airspace = Airspace((wall,), 10.0)
+    fenced = plan_route(np.zeros(2), np.array([0.0, 800.0]), [(0.0, crossers)], cfg, seed=4,
+                        airspace=airspace)  # fmt: skip
+    assert fenced.feasible
+    check_route(fenced.path_enu_m, fenced.times_s, crossers, cfg, airspace)
+    assert airspace.violation(np.array([0.0, 400.0])) is not None
     tracking.exercise_kernels()
     after = _signatures()
     assert after == before, {k: (before.get(k), v) for k, v in after.items() if v != before.get(k)}

@@ -452,12 +452,12 @@ class _Decision:
         reach = self.cfg.planning.goal_radius_m + self.cfg.mission.acceptance_radius_m + 1.0
         return float(np.hypot(*(self.pos - self.ctx.goal_enu_m))) <= reach
 
-    def build(self, route: RoutePlan, takeoff: bool) -> Mission:
-        """The mission of a planned route: its vertices, holds and leg speeds. A replan's hold
-        at its first point (P) is not in the mission: the vehicle waits at P in the DEPART
-        phase (``Candidate.depart_s``)."""
+    def build(self, legs: tuple[np.ndarray, np.ndarray, np.ndarray], takeoff: bool) -> Mission:
+        """The mission of a planned route's ``timed_legs`` (vertices, holds, leg speeds). A
+        replan's hold at its first point (P) is not in the mission: the vehicle waits at P in
+        the DEPART phase (``Candidate.depart_s``)."""
         p, m = self.cfg.planning, self.cfg.mission
-        vertices, holds, speeds = timed_legs(route.path_enu_m, route.times_s)
+        vertices, holds, speeds = legs[0], legs[1].copy(), legs[2]
         if not takeoff:
             holds[0] = 0.0
         return build_mission(
@@ -549,13 +549,13 @@ class _Decision:
             self.no_route(route.reason if route is not None else (r.error or "planner failed"))
             return
         self.set(failures=0)
+        legs = timed_legs(route.path_enu_m, route.times_s)
         if a.kind == "initial":
-            cand = Candidate("initial", self.build(route, takeoff=True), route.epoch_s)
+            cand = Candidate("initial", self.build(legs, takeoff=True), route.epoch_s)
         else:
             # The route's hover at P (if any) is a later departure from P.
-            wait_at_p = float(timed_legs(route.path_enu_m, route.times_s)[1][0])
-            depart = route.epoch_s + float(np.ceil(wait_at_p - 1e-6))
-            cand = Candidate("replan", self.build(route, takeoff=False), depart)
+            depart = route.epoch_s + float(np.ceil(legs[1][0] - 1e-6))
+            cand = Candidate("replan", self.build(legs, takeoff=False), depart)
         check = self.candidate_check(cand)
         self.record("check", kind=a.kind, free=check.free, risk=check.risk)
         if not check.free:

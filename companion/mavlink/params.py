@@ -1,5 +1,5 @@
-"""Autopilot parameters by name: PARAM_REQUEST_READ and PARAM_SET, answered with PARAM_VALUE
-(the MAVLink parameter protocol). Values are floats as PARAM_VALUE carries them (ArduPilot and
+"""Autopilot parameters by name: PARAM_SET, answered with PARAM_VALUE (the MAVLink parameter
+protocol). Values are floats as PARAM_VALUE carries them (ArduPilot and
 PX4 both send integer parameters' values cast to float in this field)."""
 
 from __future__ import annotations
@@ -14,20 +14,6 @@ class ParamError(RuntimeError):
 def _name(msg) -> str:
     pid = msg.param_id
     return (pid.decode() if isinstance(pid, bytes) else pid).rstrip("\x00")
-
-
-def get_param(link: MavLink, name: str, timeout_s: float = 2.0, retries: int = 3) -> float:
-    """The value of parameter ``name`` on the autopilot."""
-    ap = link.autopilot
-    if ap is None:
-        raise ParamError("no autopilot on the link yet")
-    with link.queue("PARAM_VALUE", lambda m: _name(m) == name) as replies:
-        for _ in range(retries + 1):
-            link.send(link.mav.param_request_read_encode(ap.sysid, ap.compid, name.encode(), -1))
-            msg = replies.get(timeout_s)
-            if msg is not None:
-                return float(msg.param_value)
-    raise ParamError(f"parameter {name}: no PARAM_VALUE after {retries + 1} requests")
 
 
 def set_param(
