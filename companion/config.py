@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from planner.chance import RISK_MODELS
+
 
 def _default_streams() -> dict[str, float]:
     # Rates (Hz) asked of the autopilot with SET_MESSAGE_INTERVAL. ArduPilot sends nothing on a new
@@ -266,6 +268,12 @@ class PlanningConfig:
     """Total risk bound Delta per time step, shared as Delta / B over the B intruders (Eq. 10).
     Every uploaded route passes the check at this bound, and the monitor replans when the route
     ahead no longer does."""
+    risk_model: str = "ellipse"
+    """The risk domain (planner/chance.py): "ellipse", the paper's chi-square ellipse (Eq. 9),
+    or "halfplane", the tighter linear-chance-constraint domain (radius Phi^-1(1 - alpha)
+    instead of sqrt(F^-1(1 - alpha, 2)) sigmas). Both bound P(loss of separation) per instant
+    by alpha_i, the companion's guarantee; only the ellipse also bounds a whole route past a
+    static obstacle (bench/risk_models.py measures both)."""
     plan_risk_fraction: float = 0.5
     """Routes are planned at this fraction of Delta (larger risk domains), so a fresh route keeps
     a margin and small prediction updates do not make it fail at once (replan hysteresis)."""
@@ -559,6 +567,7 @@ def _validate_loop_sections(cfg: CompanionConfig, where: str) -> None:
         "mission.uploader": (mission.uploader, ("pymavlink", "mavsdk")),
         "planning.executor": (planning.executor, ("process", "inline")),
         "loop.no_path_action": (loop.no_path_action, ("hold", "rtl")),
+        "planning.risk_model": (planning.risk_model, RISK_MODELS),
     }
     for name, (value, allowed) in choices.items():
         if value not in allowed:

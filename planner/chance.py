@@ -13,6 +13,23 @@ point within r of x lies outside the risk domain D (equivalently dist(x, D) > r)
 |x - X| <= r implies X is in the disk B(x, r), which is disjoint from D, so X lies outside D; hence
 P(collision) <= P(X not in D) = alpha. The same holds for each point of a path at each time step.
 
+A tighter risk domain with the same per-instant bound (Blackmore and Ono's linear chance
+constraints, ``risk_model = "halfplane"``). For any unit vector n, n^T X ~ N(n^T mu, n^T Sigma n),
+and |x - X| <= r implies n^T X >= n^T x - r. So if some n has
+    n^T (x - mu) - r >= z sqrt(n^T Sigma n),   z = Phi^-1(1 - alpha)            (half-plane)
+then P(|x - X| <= r) <= P(n^T X - n^T mu >= z sqrt(n^T Sigma n)) = alpha. The right-hand side
+is the support function of the ellipse {(y - mu)^T Sigma^-1 (y - mu) <= z^2} grown by r, and a
+point lies outside a convex set exactly when some half-plane separates it: the points that
+satisfy the half-plane condition for some n are exactly the points outside that grown ellipse.
+So the half-plane model is the same geometry with threshold z^2 = Phi^-1(1 - alpha)^2 instead
+of F^-1(1 - alpha, 2) (``risk_threshold``): a smaller ellipse (radius 1.64 against 2.45 sigma at
+alpha = 5 %, 3.09 against 3.72 at 0.1 %), and the same bound alpha per point and instant. What it
+gives up: for a STATIC obstacle the chi-square ellipse also bounds the whole path (the path's
+r-neighbourhood misses the ellipse, so P(X within r of any point of it) <= alpha); the
+half-plane bound holds per point, and a path that bends round an obstacle can meet it with
+probability up to exp(-z^2 / 2) over its whole length. The companion's guarantee is per
+instant (below), so either model keeps it; ``bench/risk_models.py`` measures both.
+
 The guarantee for a companion that replans (ccrrt's statement; the README's "The guarantee").
 A route is a timed path x(t) (planner/timing.py: a speed on each leg, a hover at a vertex),
 checked against obstacles N(mu_i(t), Sigma_i(t)) predicted by the tracker from its reports:
@@ -44,7 +61,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.stats import chi2, norm
+
+RISK_MODELS = ("ellipse", "halfplane")  # chi-square ellipse (Eq. 9) / half-plane tightening
 
 
 def chi2_threshold(alpha: float | np.ndarray, dof: int = 2) -> float | np.ndarray:
@@ -55,6 +74,33 @@ def chi2_threshold(alpha: float | np.ndarray, dof: int = 2) -> float | np.ndarra
     # isf(alpha) == ppf(1 - alpha) without the rounding of 1 - alpha for small alpha.
     k = chi2.isf(alpha, dof)
     return float(k) if k.ndim == 0 else k
+
+
+def risk_threshold(alpha: float | np.ndarray, model: str = "ellipse") -> float | np.ndarray:
+    """Squared Mahalanobis radius k of the risk domain at level alpha under ``model``:
+    F^-1(1 - alpha, 2) (Eq. 9) for "ellipse", Phi^-1(1 - alpha)^2 for "halfplane" (module
+    docstring; it needs alpha < 1/2, so that the half-plane lies beyond the mean)."""
+    if model == "ellipse":
+        return chi2_threshold(alpha, 2)
+    if model != "halfplane":
+        raise ValueError(f"risk model must be one of {RISK_MODELS}, got {model!r}")
+    alpha = np.asarray(alpha, dtype=float)
+    if np.any((alpha <= 0.0) | (alpha >= 0.5)):
+        raise ValueError(f"alpha must lie in (0, 0.5) for the half-plane model, got {alpha}")
+    k = norm.isf(alpha) ** 2
+    return float(k) if k.ndim == 0 else k
+
+
+def risk_level(k: float | np.ndarray, model: str = "ellipse") -> float | np.ndarray:
+    """The inverse of ``risk_threshold``: the alpha whose risk domain has squared radius k."""
+    k = np.asarray(k, dtype=float)
+    if model == "ellipse":
+        a = chi2.sf(k, 2)
+    elif model == "halfplane":
+        a = norm.sf(np.sqrt(np.maximum(k, 0.0)))
+    else:
+        raise ValueError(f"risk model must be one of {RISK_MODELS}, got {model!r}")
+    return float(a) if a.ndim == 0 else a
 
 
 def allocate_risk(delta: float | None, per_obstacle: Sequence[float | None]) -> np.ndarray:

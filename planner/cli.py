@@ -160,8 +160,10 @@ def cmd_validate(args: argparse.Namespace, scenario: Scenario) -> int:
             f"  {ob['name']}: p = {ob['p']:.5f} (95 % CI {lo:.5f} .. {hi:.5f}), "
             f"alpha = {ob['alpha']:.4g}"
         )
-        if ob["p_step_max"] is not None:
-            print(f"    worst per-step p = {ob['p_step_max']:.5f} (the bound is per time step)")
+        where = "time step" if ob["moving"] else "path point"
+        print(f"    worst per-{where} p = {ob['p_step_max']:.5f} (the bound is per instant)")
+    if doc["p_point_max"] is not None:
+        print(f"worst P(collision) at one path point = {doc['p_point_max']:.5f}")
     _write_json(args.json, doc)
     return EXIT_OK
 

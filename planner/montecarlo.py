@@ -22,6 +22,12 @@ often the ownship comes within the obstacle's radius r_i of one (ENU metres, pla
   obstacle's independent per-step noise lets that union exceed alpha_i; ``p_step_max`` reports
   the worst probability at a step-grid time (what the bound promises) next to the whole-path
   ``p``. The max over many grid times of noisy estimates is biased upward by sampling noise.
+* Static obstacles get the same per-instant figure: ``p_step_max`` is the worst, over points of
+  the path at most ``_POINT_SPACING`` x min(radius, smallest sigma) apart, of the fraction of
+  samples within r of that point; ``RiskEstimate.p_point_max`` is the worst such fraction for
+  any obstacle (the union at one point, what Eq. 11 bounds per instant), for all-static
+  scenarios. This is what the half-plane risk model (``planner.chance``) bounds: it keeps the
+  per-point bound but not the whole-path one.
 
 Intervals are 95 % Clopper-Pearson (``scipy.stats.binomtest(...).proportion_ci``).
 """
@@ -41,6 +47,8 @@ from planner.scenario import Scenario
 _CHUNK = 25_000  # samples per chunk (bounds memory; progress is reported per chunk)
 _BLOCK = 4_096  # static obstacles: samples per block in the pruned distance computation
 _MOVING_ELEMENTS = 500_000  # moving obstacles: samples x grid times simulated at once
+_POINT_SPACING = 0.25  # static per-point figures: path points this many min(r, sigma) apart
+_MAX_POINTS = 4_000  # ... but at most this many points
 
 
 @dataclass(frozen=True)
@@ -53,7 +61,7 @@ class ObstacleRisk:
     hits: int
     p: float
     ci95: tuple[float, float]
-    p_step_max: float | None  # moving obstacles: worst per-grid-time probability; else None
+    p_step_max: float  # worst per-instant probability: per grid time (moving), path point (static)
 
     def to_dict(self) -> dict:
         return {
@@ -86,6 +94,7 @@ class RiskEstimate:
     delta: float | None
     per_obstacle: tuple[ObstacleRisk, ...]
     elapsed_s: float
+    p_point_max: float | None = None  # all-static: worst union probability at one path point
 
     @property
     def within_bound(self) -> bool:
@@ -104,6 +113,7 @@ class RiskEstimate:
             "within_bound": self.within_bound,
             "per_obstacle": [o.to_dict() for o in self.per_obstacle],
             "elapsed_s": self.elapsed_s,
+            "p_point_max": self.p_point_max,
         }
 
 
@@ -146,6 +156,51 @@ def _static_hits(x: np.ndarray, mean: np.ndarray, path: np.ndarray, radius: floa
             dist = _point_segment_distance(x[idx], a[near], d[near], dd[near])
             hits[idx] = (dist <= radius).any(axis=1)
     return hits
+
+
+def _dense_points(path: np.ndarray, spacing: float) -> np.ndarray:
+    """Points (M, 2) along the polyline, every vertex and at most ``spacing`` m apart."""
+    pts = [path[:1]]
+    for a, b in zip(path[:-1], path[1:], strict=True):
+        n = max(1, int(np.ceil(np.linalg.norm(b - a) / spacing)))
+        pts.append(a + np.linspace(0.0, 1.0, n + 1)[1:, None] * (b - a))
+    return np.concatenate(pts)
+
+
+def _point_spacing(scenario: Scenario, path: np.ndarray) -> float:
+    """Spacing (m) of the per-point figures for static obstacles (``_POINT_SPACING``)."""
+    scales = [
+        min(float(o.radius), float(np.sqrt(np.linalg.eigvalsh(o.cov)[0])))
+        for o in scenario.obstacles
+        if isinstance(o, GaussianObstacle) and o.radius > 0.0
+    ]
+    length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    floor = length / _MAX_POINTS
+    return max(_POINT_SPACING * min(scales, default=1.0), floor, 1e-9)
+
+
+def _count_near_points(
+    drawn: dict[int, np.ndarray],
+    obstacles: tuple,
+    points: np.ndarray,
+    counts: np.ndarray,
+    union: np.ndarray,
+) -> None:
+    """Add, per static obstacle i (samples ``drawn[i]`` (S, 2)) and path point m, the samples
+    within r_i of the point to ``counts[i, m]``, and those within r of it for any obstacle (the
+    same sample index: one joint draw) to ``union[m]``. Blocks of samples bound the memory."""
+    if not drawn:
+        return
+    n = len(next(iter(drawn.values())))
+    block = max(1, 2_000_000 // len(points))
+    for lo in range(0, n, block):
+        any_near = np.zeros((min(block, n - lo), len(points)), dtype=bool)
+        for i, x in drawn.items():
+            d = x[lo : lo + block, None, :] - points[None, :, :]
+            near = np.einsum("smk,smk->sm", d, d) <= float(obstacles[i].radius) ** 2
+            counts[i] += near.sum(axis=0)
+            any_near |= near
+        union += any_near.sum(axis=0)
 
 
 def _trajectories(
@@ -275,19 +330,25 @@ def monte_carlo_risk(
     hits_per = np.zeros(len(obstacles), dtype=np.int64)
     step_counts: list[np.ndarray | None] = [None] * len(obstacles)
     union_hits = 0
+    points = _dense_points(path, _point_spacing(scenario, path))
+    point_counts = np.zeros((len(obstacles), len(points)), dtype=np.int64)
+    point_union = np.zeros(len(points), dtype=np.int64)
     for lo in range(0, samples, _CHUNK):
         n = min(_CHUNK, samples - lo)
         any_hit = np.zeros(n, dtype=bool)
+        drawn: dict[int, np.ndarray] = {}
         for i, obs in enumerate(obstacles):
             if isinstance(obs, GaussianObstacle):
                 x = rngs[i].multivariate_normal(obs.mean, obs.cov, size=n, method="cholesky")
                 hit = _static_hits(x, obs.mean, path, float(obs.radius))
+                drawn[i] = x
             else:
                 hit, counts = _moving_hits(obs, n, path, times_s, dt_s, rngs[i])
                 step_counts[i] = counts if step_counts[i] is None else step_counts[i] + counts
             hits_per[i] += hit.sum()
             any_hit |= hit
         union_hits += int(any_hit.sum())
+        _count_near_points(drawn, obstacles, points, point_counts, point_union)
         if progress is not None:
             progress(lo + n, samples)
     per = tuple(
@@ -298,7 +359,7 @@ def monte_carlo_risk(
             hits=int(hits_per[i]),
             p=float(hits_per[i]) / samples,
             ci95=_ci95(int(hits_per[i]), samples),
-            p_step_max=float(step_counts[i].max()) / samples if moving[i] else None,
+            p_step_max=float((step_counts[i] if moving[i] else point_counts[i]).max()) / samples,
         )
         for i, obs in enumerate(obstacles)
     )
@@ -313,4 +374,5 @@ def monte_carlo_risk(
         delta=scenario.delta,
         per_obstacle=per,
         elapsed_s=time.perf_counter() - started,
+        p_point_max=None if any(moving) else float(point_union.max()) / samples,
     )

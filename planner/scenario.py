@@ -7,9 +7,10 @@ A scenario file holds (ENU metres):
 Deterministic zones (``planner.zones``) may be added:
     "zones": [{"polygon": [[x, y], ...], "kind": "exclusion" | "inclusion"},
               {"circle": {"center": [x, y], "radius": r}, "kind": ...}], "zone_margin": m
-(default margin 0). Per obstacle, ``alpha`` and ``radius`` are optional
-(alpha defaults to delta / B, Eq. 10); ``delta``
-may be left out when every obstacle has its alpha. ``velocity`` (m/s), ``velocity_cov``
+(default margin 0). ``"risk_model": "halfplane"`` uses the tighter half-plane risk domains
+(``planner.chance``; default "ellipse", the paper's chi-square ellipse). Per obstacle,
+``alpha`` and ``radius`` are optional (alpha defaults to delta / B, Eq. 10); ``delta`` may be
+left out when every obstacle has its alpha. ``velocity`` (m/s), ``velocity_cov``
 (m^2/s^2) and ``accel_psd`` (m^2/s^3) make the obstacle a moving constant-velocity one;
 without them it is static.
 Every error names the field it is about.
@@ -24,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.chance import allocate_risk, chi2_threshold
+from planner.chance import RISK_MODELS, allocate_risk, risk_threshold
 from planner.geometry import point_distance_to_ellipse
 from planner.obstacles import ConstantVelocityObstacle, GaussianObstacle, Obstacle
 from planner.zones import Zone, zone_violation
@@ -47,6 +48,7 @@ class Scenario:
     delta: float | None = None  # the total risk bound asked for (None: sum of the given alphas)
     zones: tuple[Zone, ...] = ()  # deterministic: never entered (exclusion) / left (inclusion)
     zone_margin_m: float = 0.0  # kept from every zone boundary, metres
+    risk_model: str = "ellipse"  # the risk domain: "ellipse" (Eq. 9) or "halfplane" (chance.py)
 
     @property
     def risk_bound(self) -> float:
@@ -55,8 +57,11 @@ class Scenario:
 
     @property
     def thresholds(self) -> np.ndarray:
-        """F^-1(1 - alpha_i, 2) per obstacle (Eq. 9)."""
-        return np.atleast_1d(chi2_threshold(self.alphas, 2)) if len(self.alphas) else np.zeros(0)
+        """Squared Mahalanobis radius k_i of each risk domain: F^-1(1 - alpha_i, 2) (Eq. 9), or
+        Phi^-1(1 - alpha_i)^2 under the half-plane model (``planner.chance.risk_threshold``)."""
+        if not len(self.alphas):
+            return np.zeros(0)
+        return np.atleast_1d(risk_threshold(self.alphas, self.risk_model))
 
 
 def paper_scenario() -> Scenario:
@@ -77,7 +82,10 @@ def paper_scenario() -> Scenario:
     )
 
 
-_TOP_KEYS = {"bounds", "start", "goal", "goal_radius", "delta", "obstacles", "zones", "zone_margin"}
+_TOP_KEYS = {
+    "bounds", "start", "goal", "goal_radius", "delta", "obstacles", "zones", "zone_margin",
+    "risk_model",
+}  # fmt: skip
 _OBSTACLE_KEYS = {"mean", "cov", "alpha", "radius", "velocity", "velocity_cov", "accel_psd"}
 
 
@@ -161,6 +169,7 @@ def build_scenario(
     goal_times_s: np.ndarray | None = None,
     zones: tuple[Zone, ...] | list[Zone] = (),
     zone_margin_m: float = 0.0,
+    risk_model: str = "ellipse",
 ) -> Scenario:
     """Validate and assemble a scenario; raise ScenarioError naming the bad field.
 
@@ -195,6 +204,10 @@ def build_scenario(
         alphas = allocate_risk(delta, [o.alpha for o in obstacles])
     except ValueError as exc:
         raise ScenarioError(f"delta: {exc}") from None
+    if risk_model not in RISK_MODELS:
+        raise ScenarioError(f"risk_model: must be one of {list(RISK_MODELS)}, got {risk_model!r}")
+    if risk_model == "halfplane" and np.any(alphas >= 0.5):
+        raise ScenarioError("risk_model: the half-plane model needs every alpha below 0.5")
     if not (np.isfinite(zone_margin_m) and zone_margin_m >= 0.0):
         raise ScenarioError(f"zone_margin: must be >= 0, got {zone_margin_m}")
     zones = tuple(zones)
@@ -202,7 +215,9 @@ def build_scenario(
         why = zone_violation(zones, zone_margin_m, p)
         if why is not None:
             raise ScenarioError(f"{name}: {p.tolist()} lies {why}")
-    scenario = Scenario(b, s, g, goal_radius, obstacles, alphas, delta, zones, zone_margin_m)
+    scenario = Scenario(
+        b, s, g, goal_radius, obstacles, alphas, delta, zones, zone_margin_m, risk_model
+    )
     at_goal = np.zeros(1) if goal_times_s is None else np.asarray(goal_times_s, float)
     for i, (obs, k) in enumerate(zip(obstacles, scenario.thresholds, strict=True)):
         label = obs.name or f"obstacles[{i}]"
@@ -249,6 +264,7 @@ def scenario_from_dict(raw: object) -> Scenario:
         raw.get("delta"),
         zones=[zone_from_dict(z, i) for i, z in enumerate(zones)],
         zone_margin_m=_number(raw.get("zone_margin", 0.0), "zone_margin"),
+        risk_model=raw.get("risk_model", "ellipse"),
     )
 
 

@@ -32,3 +32,50 @@ def test_bonferroni_allocation():
         allocate_risk(0.1, [0.1, None])
     with pytest.raises(ValueError, match="alpha"):
         chi2_threshold(1.5)
+
+
+@pytest.mark.parametrize("alpha", [0.2, 0.05, 1e-3, 1e-6])
+def test_halfplane_threshold_and_its_inverse(alpha):
+    from scipy.stats import norm
+
+    from planner.chance import risk_level, risk_threshold
+
+    k = risk_threshold(alpha, "halfplane")
+    assert k == pytest.approx(norm.ppf(1.0 - alpha) ** 2, rel=1e-9)
+    assert k < risk_threshold(alpha, "ellipse")  # the tighter domain
+    for model in ("ellipse", "halfplane"):
+        assert risk_level(risk_threshold(alpha, model), model) == pytest.approx(alpha, rel=1e-9)
+
+
+def test_halfplane_domain_bounds_the_risk_at_each_point_by_alpha():
+    # A point just outside the half-plane domain grown by r, in several directions: the
+    # probability that the obstacle lies within r of it is at most alpha (by Monte Carlo). Along
+    # the major axis it is several times what the chi-square ellipse's point has: the tightening.
+    from planner.chance import risk_threshold
+
+    rng = np.random.default_rng(3)
+    alpha, r, n_samples = 0.05, 1.0, 400_000
+    cov = np.array([[4.0, 1.2], [1.2, 1.0]])
+    x = rng.multivariate_normal([0.0, 0.0], cov, size=n_samples)
+    k = risk_threshold(alpha, "halfplane")
+    for theta in np.linspace(0.0, np.pi, 7):
+        n = np.array([np.cos(theta), np.sin(theta)])
+        # The grown domain's support point in direction n: k Sigma n / sqrt(n^T k Sigma n) + r n.
+        p = k * cov @ n / np.sqrt(n @ (k * cov) @ n) + (r + 1e-6) * n
+        near = np.linalg.norm(x - p, axis=1) <= r
+        assert near.mean() <= alpha + 4 * np.sqrt(alpha / n_samples), theta
+    w, v = np.linalg.eigh(cov)
+    at = {}
+    for model in ("halfplane", "ellipse"):
+        p = (np.sqrt(risk_threshold(alpha, model) * w[1]) + r) * v[:, 1]
+        at[model] = np.mean(np.linalg.norm(x - p, axis=1) <= r)
+    assert at["halfplane"] > 4 * at["ellipse"] and at["halfplane"] > 0.4 * alpha
+
+
+def test_unknown_risk_model_and_alpha_beyond_half_are_refused():
+    from planner.chance import risk_threshold
+
+    with pytest.raises(ValueError, match="risk model"):
+        risk_threshold(0.05, "disk")
+    with pytest.raises(ValueError, match="half-plane"):
+        risk_threshold(0.6, "halfplane")

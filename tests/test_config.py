@@ -67,6 +67,7 @@ max_tracks = 10
         ("[intake.adsb_noise.14]\npos_sigma_m = -1.0\n", "intake.adsb_noise.14.pos_sigma_m"),
         ("[tracking]\nset_aside_prob = 1.5\n", "tracking.set_aside_prob"),
         ("[link.streams_hz]\nADSB_VEHICLE = -2\n", "link.streams_hz.ADSB_VEHICLE"),
+        ('[planning]\nrisk_model = "disk"\n', "planning.risk_model must be one of"),
     ],
 )
 def test_errors_name_the_key(tmp_path, text, words):

@@ -187,9 +187,12 @@ def test_union_and_per_obstacle_figures_and_json():
     assert doc["bound"] == pytest.approx(0.1)
     assert [o["name"] for o in doc["per_obstacle"]] == ["a", "b"]
     single = norm.cdf((1.0 + 0.5) / 0.5) - norm.cdf((1.0 - 0.5) / 0.5)
+    # Per point: the worst point of the path is the one under each mean (1 m off the line).
+    at_point = ncx2.cdf(0.5**2 / 0.25, 2, 1.0**2 / 0.25)
     for ob in doc["per_obstacle"]:
         assert _close(ob["p"], single, 60_000)
-        assert ob["p_step_max"] is None and ob["within_alpha"] is False
+        assert _close(ob["p_step_max"], at_point, 60_000) and ob["within_alpha"] is False
+    assert _close(doc["p_point_max"], at_point, 60_000)  # the two never both near one point
     union = 1 - (1 - single) ** 2  # independent obstacles
     assert _close(doc["p_collision"], union, 60_000)
     assert doc["ci95"][0] <= doc["p_collision"] <= doc["ci95"][1]

@@ -73,6 +73,7 @@ def test_moving_obstacle_from_file_and_toml(tmp_path):
         (lambda r: r["obstacles"][0].update(radius=-1), "obstacles\\[0\\].radius"),
         (lambda r: r.update(start=[1, "x"]), "start"),
         (lambda r: r.pop("delta"), "delta"),
+        (lambda r: r.update(risk_model="disk"), "risk_model: must be one of"),
     ],
 )
 def test_bad_scenarios_name_the_field(change, message):
@@ -109,3 +110,13 @@ def test_a_goal_under_moving_traffic_is_refused_only_if_it_stays_covered():
         build_scenario(bounds, start, goal, 5.0, [parked], 0.05, times)
     with pytest.raises(ScenarioError, match="goal"):  # without times: at t = 0, as before
         build_scenario(bounds, start, goal, 5.0, [passing], 0.05)
+
+
+def test_halfplane_risk_model_from_a_file_shrinks_every_domain():
+    raw = _base()
+    ellipse = scenario_from_dict(raw)
+    raw["risk_model"] = "halfplane"
+    halfplane = scenario_from_dict(raw)
+    assert halfplane.risk_model == "halfplane"
+    assert np.all(halfplane.thresholds < ellipse.thresholds)
+    assert np.allclose(halfplane.alphas, ellipse.alphas)  # same bound, smaller domains

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.chance import chi2_threshold
+from planner.chance import risk_threshold
 from planner.obstacles import ConstantVelocityObstacle
 
 
@@ -46,7 +46,8 @@ def _belief_at(events: list[dict], track_id: str, t_s: float, delta: float):
                 obs = _obstacle(rec)
                 means, covs = obs.predict(np.array([t_s - plan["epochs_tried_s"][0]]))
                 alpha = delta / len(used)
-                return means[0], chi2_threshold(alpha, 2) * covs[0], obs.radius, alpha
+                k = risk_threshold(alpha, plan.get("risk_model", "ellipse"))
+                return means[0], k * covs[0], obs.radius, alpha
     return None
 
 

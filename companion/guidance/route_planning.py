@@ -14,10 +14,11 @@ import time
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.stats import norm
 
 from companion.airspace import Airspace
 from companion.config import PlanningConfig
-from planner.chance import allocate_risk, chi2_threshold
+from planner.chance import allocate_risk, risk_threshold
 from planner.obstacles import ConstantVelocityObstacle
 from planner.risk import RiskChecker
 from planner.rrt import PlannerConfig, plan_alternatives
@@ -58,11 +59,14 @@ class RouteCheck:
     obstacles: int
 
 
-def thresholds_for(obstacles: list[ConstantVelocityObstacle], delta: float) -> np.ndarray:
-    """k_i = F^-1(1 - alpha_i, 2) with alpha_i = Delta / B (Eq. 10)."""
+def thresholds_for(
+    obstacles: list[ConstantVelocityObstacle], delta: float, model: str = "ellipse"
+) -> np.ndarray:
+    """k_i of each risk domain with alpha_i = Delta / B (Eq. 10): F^-1(1 - alpha_i, 2) (Eq. 9)
+    for the ellipse model, Phi^-1(1 - alpha_i)^2 for the half-plane one (planner/chance.py)."""
     if not obstacles:
         return np.zeros(0)
-    return np.atleast_1d(chi2_threshold(allocate_risk(delta, [None] * len(obstacles)), 2))
+    return np.atleast_1d(risk_threshold(allocate_risk(delta, [None] * len(obstacles)), model))
 
 
 def plan_route(
@@ -107,6 +111,7 @@ def plan_route(
                 goal_times,
                 airspace.zones,
                 airspace.margin_m,
+                cfg.risk_model,
             )
             for _, obstacles in options
         ]
@@ -169,7 +174,8 @@ def check_route(
         return RouteCheck(True, -1, 0.0, len(obstacles))
     horizon = float(times_s[-1]) + 2.0 * cfg.check_dt_s
     checker = RiskChecker.build(
-        obstacles, thresholds_for(obstacles, cfg.risk_delta), cfg.check_dt_s, horizon,
+        obstacles, thresholds_for(obstacles, cfg.risk_delta, cfg.risk_model), cfg.check_dt_s,
+        horizon,
         airspace.zones, airspace.check_margin_m,
     )  # fmt: skip
     free, leg = checker.path_free(pts, times_s)
@@ -182,9 +188,12 @@ def risk_bound(points: np.ndarray, times_s: np.ndarray, obstacles: list, dt_s: f
     """Boole bound (Eq. 11) on P(loss of separation) at the worst time step of the route.
 
     For each intruder and sampled step, the point x(t) at Mahalanobis distance m from the
-    predicted mean: every point within r of x is at Mahalanobis distance >= m - r / sigma_min,
-    so P(|X - x| <= r) <= P(chi2_2 >= (m - r / sigma_min)^2) = exp(-(m - r/sigma_min)^2 / 2)
-    (Eq. 7). The bound sums each intruder's worst step.
+    predicted mean d = x - mu: the half-plane with normal n along Sigma^-1 d lies
+    m sqrt(n^T Sigma n) beyond the mean in n, and a point within r of x lies at least
+    m - r / sigma_min of those sigmas beyond it, so P(|X - x| <= r) <= Q(m - r / sigma_min),
+    Q the standard normal tail (planner/chance.py's half-plane argument; it is below Eq. 7's
+    exp(-(m - r / sigma_min)^2 / 2), whichever model planned the route). The bound sums each
+    intruder's worst step.
     """
     if not obstacles or len(points) < 2:
         return 0.0
@@ -199,8 +208,8 @@ def risk_bound(points: np.ndarray, times_s: np.ndarray, obstacles: list, dt_s: f
         d = xs - means
         m = np.sqrt(np.einsum("ni,nij,nj->n", d, np.linalg.inv(covs), d))
         sigma_min = np.sqrt(np.linalg.eigvalsh(covs)[:, 0])
-        reach = np.maximum(m - obs.radius / sigma_min, 0.0)
-        total += float(np.exp(-0.5 * reach**2).max())
+        reach = m - obs.radius / sigma_min  # negative: x within r of the mean's region
+        total += float(norm.sf(reach).max())
     return min(total, 1.0)
 
 

@@ -340,6 +340,7 @@ class Companion:
             feasible=route.feasible,
             reason=route.reason,
             obstacles_used=obstacle_records(options[0][1]),
+            risk_model=self.cfg.planning.risk_model,
             start_enu_m=a.start_enu_m,
             path_enu_m=route.path_enu_m,
             length_m=route.length_m,
