@@ -10,6 +10,9 @@ Two sources, combined:
   orders them), a FeatureCollection of Polygon features and of Point features with a
   ``radius_m`` property (circles); ``properties.kind`` is "exclusion" (default) or "inclusion".
 
+Rally points (mission type RALLY, MAV_CMD_NAV_RALLY_POINT 5100 at x = lat, y = lon) are the
+safe places ``loop.no_path_action = "rally"`` flies to; one that breaks the fence is dropped.
+
 A route keeps ``margin_m`` from every boundary when planned (the fence's own margin plus the
 expected path deviation, ``planning.fence_margin_m``), and half of it when checked, so that a
 fresh route keeps passing its checks while the vehicle flies it a few metres off.
@@ -33,6 +36,7 @@ FENCE_POLYGON_EXCLUSION = 5002
 FENCE_CIRCLE_INCLUSION = 5003
 FENCE_CIRCLE_EXCLUSION = 5004
 FENCE_RETURN_POINT = 5000
+RALLY_POINT = 5100
 
 
 class AirspaceError(ValueError):
@@ -41,10 +45,12 @@ class AirspaceError(ValueError):
 
 @dataclass(frozen=True)
 class Airspace:
-    """Zones in the home ENU frame and the margin (m) planning keeps from them."""
+    """Zones in the home ENU frame, the margin (m) planning keeps from them, and the rally
+    points (ENU m, horizontal)."""
 
     zones: tuple[Zone, ...] = ()
     margin_m: float = 0.0
+    rally_enu_m: tuple[tuple[float, float], ...] = ()
 
     def __bool__(self) -> bool:
         return bool(self.zones)
@@ -99,6 +105,42 @@ def from_fence_items(items: Sequence[MissionItem], frame: EnuFrame) -> tuple[Zon
             raise AirspaceError(f"fence item {it.seq}: command {it.command} is not a fence item")
         k += 1
     return tuple(zones)
+
+
+def from_rally_items(items: Sequence[MissionItem], frame: EnuFrame) -> list[tuple[float, float]]:
+    """Horizontal ENU positions (m) of a downloaded RALLY mission's points; AirspaceError names
+    an item that is not a rally point."""
+    points = []
+    for it in items:
+        if it.command != RALLY_POINT:
+            raise AirspaceError(f"rally item {it.seq}: command {it.command} is not a rally point")
+        e, n = frame.to_enu(it.x * 1e-7, it.y * 1e-7, frame.alt0_m)[:2]
+        points.append((float(e), float(n)))
+    return points
+
+
+def rally_items(
+    points_enu_m: Sequence[Sequence[float]], frame: EnuFrame, alt_rel_m: float
+) -> list[MissionItem]:
+    """A RALLY mission of the points (ENU m) at ``alt_rel_m`` above home, in
+    MAV_FRAME_GLOBAL_RELATIVE_ALT (as ground stations send them)."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    items = []
+    for seq, (e, n) in enumerate(points_enu_m):
+        lat, lon, _ = frame.to_lla(np.array([e, n, 0.0]))
+        items.append(
+            MissionItem(
+                seq=seq,
+                frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                command=RALLY_POINT,
+                x=int(round(lat * 1e7)),
+                y=int(round(lon * 1e7)),
+                z=float(alt_rel_m),
+                mission_type=mavlink.MAV_MISSION_TYPE_RALLY,
+            )
+        )
+    return items
 
 
 def fence_items(zones: Sequence[Zone], frame: EnuFrame) -> list[MissionItem]:

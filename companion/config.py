@@ -377,7 +377,10 @@ class LoopConfig:
     no_path_action: str = "hold"
     """Safe action when no feasible route exists: "hold" (hold at a point whose approach and a
     hover of hold_check_s pass the risk check: here if possible, else the nearest such point)
-    or "rtl" (the autopilot's return to launch, not risk-checked)."""
+    or "rtl" (the autopilot's return to launch, not risk-checked), or "rally" (the nearest of
+    the vehicle's rally points whose straight approach and a hover of hold_check_s there pass
+    the check; a hold as "hold" when none does). Plans to the goal go on every tick, from the
+    hold or rally point."""
     wait_options_s: list[float] = field(default_factory=lambda: [10.0, 25.0])
     """Routes that wait this many vehicle seconds at the replan point before leaving are
     searched side by side with the one leaving at once; the earliest arrival wins (the wait is
@@ -566,7 +569,7 @@ def _validate_loop_sections(cfg: CompanionConfig, where: str) -> None:
         "mission.final_action": (mission.final_action, ("land", "loiter", "rtl")),
         "mission.uploader": (mission.uploader, ("pymavlink", "mavsdk")),
         "planning.executor": (planning.executor, ("process", "inline")),
-        "loop.no_path_action": (loop.no_path_action, ("hold", "rtl")),
+        "loop.no_path_action": (loop.no_path_action, ("hold", "rtl", "rally")),
         "planning.risk_model": (planning.risk_model, RISK_MODELS),
     }
     for name, (value, allowed) in choices.items():

@@ -91,3 +91,40 @@ def test_a_goal_inside_an_exclusion_zone_is_refused_with_status_2(tmp_path, caps
     err = capsys.readouterr().err
     assert "inside exclusion zone" in err and "refusing to plan" in err
     assert "MISSION_COUNT" not in (tmp_path / "sim.log").read_text()  # nothing uploaded
+
+
+def test_no_route_with_rally_flies_to_the_vehicles_rally_point_and_holds_there(tmp_path):
+    """An intruder parks on the goal in flight: with ``no_path_action = "rally"`` the vehicle
+    flies to the rally point it keeps (read from the vehicle, mission type RALLY) whose approach
+    passes the check, not to the one beside the intruder, and holds there; nothing is uploaded
+    once the route is gone."""
+    from dataclasses import replace
+
+    goal = (0.0, 800.0)
+    parked = {"intruders": [{
+        "kind": "adsb", "icao": "ABCDEF", "callsign": "PARKED", "emitter_type": 14,
+        "start_enu_m": [goal[0], goal[1], 30.0], "vel_enu_mps": [0.0, 0.0, 0.0],
+        "start_s": 25.0, "rate_hz": 1.0, "pos_noise_m": 3.0, "alt_noise_m": 3.0,
+        "vel_noise_mps": 0.2,
+    }]}  # fmt: skip
+    traffic = tmp_path / "parked.json"
+    traffic.write_text(json.dumps(parked))
+    rally = [[20.0, 760.0], [-250.0, 150.0]]  # by the intruder; west of the route
+    fence = tmp_path / "rally.json"
+    fence.write_text(json.dumps({"zones": [], "rally": rally}))
+    cfg = CompanionConfig()
+    cfg = replace(cfg, loop=replace(cfg.loop, no_path_action="rally"))
+    sc = DemoScenario(str(traffic), goal, "ardupilot", fence=str(fence))
+    summary, truth, events, _ = run_demo(sc, 20.0, 1, cfg, tmp_path, max_s=150.0)
+    assert not summary["reached_goal"]
+    connected = next(e for e in events if e["event"] == "connected")
+    assert np.allclose(connected["rally_enu_m"], rally, atol=0.5)
+    no_path = [e for e in events if e["event"] == "no_path"]
+    assert no_path and all(e["action"] == "rally" for e in no_path)
+    assert np.allclose(no_path[-1]["hold_point_enu_m"], rally[1], atol=0.5)
+    appeared = min(e["t_vehicle_s"] for e in no_path)
+    assert not [e for e in events if e["event"] == "upload" and e["t_vehicle_s"] > appeared]
+    last = truth[-1]["ownship"]
+    assert last["mode"] == "GUIDED" and np.hypot(*last["vel_enu_mps"][:2]) < 0.5
+    assert np.hypot(*(np.asarray(last["enu_m"][:2]) - rally[1])) < 5.0
+    assert not summary["loss_of_separation"]

@@ -247,7 +247,10 @@ def test_a_fenced_flight_keeps_out_of_the_exclusion_zone(tmp_path, flavor):
     _needs(flavor)
     wall = [[-250.0, 330.0], [250.0, 330.0], [250.0, 380.0], [-250.0, 380.0]]
     fence = tmp_path / "fence.json"
-    fence.write_text(json.dumps({"zones": [{"polygon": wall, "kind": "exclusion"}]}))
+    rally = [[-300.0, 100.0], [300.0, 600.0]]  # read back as the vehicle's rally points
+    fence.write_text(
+        json.dumps({"zones": [{"polygon": wall, "kind": "exclusion"}], "rally": rally})
+    )
     scenario = DemoScenario("demo_crossing.json", (0.0, 700.0), flavor, fence=str(fence))
     summary, truth, events, _ = run_demo(
         scenario, SPEEDUP, 1, CompanionConfig(), tmp_path, max_s=400.0,
@@ -256,6 +259,7 @@ def test_a_fenced_flight_keeps_out_of_the_exclusion_zone(tmp_path, flavor):
     _check_flight(summary, truth, events)
     connected = next(e for e in events if e["event"] == "connected")
     assert len(connected["zones"]) == 1  # read back from the autopilot
+    assert np.allclose(connected["rally_enu_m"], rally, atol=0.5), connected["rally_enu_m"]
     texts = [t for r in truth for t in r.get("statustext", [])]
     # ArduCopter says "PreArm: Fence enabled, need position estimate" until its EKF has a
     # position (the companion's arming is retried); a breach would say "breach".

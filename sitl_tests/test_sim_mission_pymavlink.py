@@ -6,6 +6,8 @@ import os
 
 os.environ["MAVLINK20"] = "1"
 
+from dataclasses import replace
+
 import pytest
 
 from sitl_tests.conftest import HOME
@@ -58,14 +60,32 @@ def test_upload_download_clear_set_current(start_sim, client_factory, flavor):
 
 
 @pytest.mark.parametrize("flavor", ["ardupilot", "px4"])
-def test_fence_and_rally_are_reported_empty_and_refused(start_sim, client_factory, flavor):
+def test_fence_and_rally_uploads_are_stored_apart_from_the_mission(
+    start_sim, client_factory, flavor
+):
     sim = start_sim("--flavor", flavor, "--speedup", "5")
     c = client_factory(sim.port)
     c.connect()
-    assert c.download(mission_type=1) == []
-    fence = waypoint_items(HOME, 3)
-    assert c.upload([f.__class__(**{**f.__dict__, "command": 5003}) for f in fence], 1) == 3
-    assert c.clear(mission_type=2) == 0
+    assert c.download(mission_type=1) == [] and c.download(mission_type=2) == []
+    square = waypoint_items(HOME, 4, spacing_m=50.0)
+    fence = [replace(f, frame=5, command=5002, param1=4.0) for f in square]
+    rally = [replace(r, frame=3, command=5100) for r in waypoint_items(HOME, 2, alt_m=40.0)]
+    assert c.upload(fence, 1) == 0 and c.upload(rally, 2) == 0
+    got = c.download(mission_type=1)
+    assert [(m.command, m.x, m.y, m.param1) for m in got] == [(5002, f.x, f.y, 4.0) for f in fence]
+    assert all(m.mission_type == 1 for m in got)
+    got = c.download(mission_type=2)
+    assert [(m.command, m.x, m.y, m.z) for m in got] == [(5100, r.x, r.y, r.z) for r in rally]
+    mission = c.download()
+    assert all(m.command == 16 for m in mission)  # the mission is untouched
+    # Not fence items: refused (UNSUPPORTED), and the stored fence stays.
+    assert c.upload([replace(f, command=16) for f in square], 1) == 3
+    assert len(c.download(mission_type=1)) == 4
+    # A polygon that claims 5 vertices but has 4: refused (ERROR), the fence stays.
+    assert c.upload([replace(f, param1=5.0) for f in fence], 1) == 1
+    assert len(c.download(mission_type=1)) == 4
+    assert c.clear(mission_type=2) == 0 and c.download(mission_type=2) == []
+    assert len(c.download(mission_type=1)) == 4
 
 
 @pytest.mark.parametrize("flavor", ["ardupilot", "px4"])

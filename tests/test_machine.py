@@ -11,6 +11,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from companion.airspace import Airspace
 from companion.config import CompanionConfig
 from companion.geodesy import EnuFrame
 from companion.guidance.machine import (
@@ -344,6 +345,39 @@ def test_failed_uploads_are_retried_after_growing_pauses_then_the_safe_action():
     # The safe action: hold, here at P, where the vehicle already holds (a checked point).
     assert not io(acts) and s.hold_point is not None
     assert any(isinstance(a, Notify) and "no safe route" in a.text for a in acts)
+
+
+def _no_route_in_flight(ctx):
+    """Cruising, the route blocked, held at P, and the replan from P finds nothing."""
+    s, v = cruising(ctx)
+    pic = blocked(30.0)
+    s, _ = decide(s, observe(30.0, v, pic), ctx)
+    s, acts = answer(s, ctx, 30.1, v, picture=pic)
+    p = io(acts)[0].start_enu_m
+    s, acts = answer(s, ctx, 30.2, v, value=route([p, p], 33.0, feasible=False), picture=pic)
+    no_path = [a.fields for a in acts if isinstance(a, Record) and a.event == "no_path"]
+    return s, io(acts), no_path
+
+
+def test_no_route_with_rally_flies_to_the_nearest_rally_point_that_passes_the_check():
+    # The nearest rally point sits by the parked intruder (its approach fails the check); the
+    # next one west of the route is clear; the far one is not chosen.
+    rally = ((0.0, 380.0), (-300.0, 150.0), (600.0, -400.0))
+    ctx = context(no_path_action="rally")
+    ctx = replace(ctx, airspace=Airspace(rally_enu_m=rally))
+    s, acts, no_path = _no_route_in_flight(ctx)
+    (hold,) = acts
+    assert isinstance(hold, Hold) and np.allclose(hold.point_enu_m, rally[1])
+    assert s.phase is Phase.NO_ROUTE and no_path[0]["action"] == "rally"
+    assert no_path[0]["hold_checked"] is True
+
+
+def test_no_route_with_rally_and_no_safe_rally_point_holds_instead():
+    ctx = context(no_path_action="rally")
+    ctx = replace(ctx, airspace=Airspace(rally_enu_m=((0.0, 380.0),)))
+    s, acts, no_path = _no_route_in_flight(ctx)
+    assert no_path[0]["action"] == "hold" and s.hold_point is not None
+    assert not np.allclose(s.hold_point, (0.0, 380.0))
 
 
 def test_a_vehicle_the_pilot_flies_in_another_mode_is_not_held_nor_resumed():

@@ -296,8 +296,9 @@ def install_fence(url: str, flavor: str, fence_path: str, cfg: CompanionConfig) 
     """Upload a fence file (``sitl_tests/sim/fence.py``'s ENU zones around DEFAULT_HOME) to a
     real autopilot as its FENCE mission and enable it: ArduCopter FENCE_TYPE 4 (polygons and
     the fence items' circles only: its default also has a 300 m circle round home) and
-    FENCE_ENABLE 1, breach action its default RTL; PX4 GF_ACTION 3 (RTL)."""
-    from companion.airspace import fence_items
+    FENCE_ENABLE 1, breach action its default RTL; PX4 GF_ACTION 3 (RTL). The file's rally
+    points, if any, go up as the RALLY mission."""
+    from companion.airspace import fence_items, rally_items
     from companion.geodesy import EnuFrame
     from companion.mavlink.link import mavlink
     from companion.mavlink.mission_client import MissionClient
@@ -311,6 +312,9 @@ def install_fence(url: str, flavor: str, fence_path: str, cfg: CompanionConfig) 
         link.wait_autopilot(60.0)
         items = fence_items(zones, EnuFrame(*DEFAULT_HOME))
         MissionClient(link).upload(items, mavlink.MAV_MISSION_TYPE_FENCE)
+        if doc.get("rally"):
+            rally = rally_items(doc["rally"], EnuFrame(*DEFAULT_HOME), cfg.planning.alt_rel_m)
+            MissionClient(link).upload(rally, mavlink.MAV_MISSION_TYPE_RALLY)
         int8 = mavlink.MAV_PARAM_TYPE_INT8
         if flavor == "ardupilot":
             set_param(link, "FENCE_TYPE", 4, int8)

@@ -58,8 +58,9 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument("--uploader", choices=("pymavlink", "mavsdk"))
     p.add_argument(
         "--no-path-action",
-        choices=("hold", "rtl"),
-        help="safe action while no feasible route exists",
+        choices=("hold", "rtl", "rally"),
+        help="safe action while no feasible route exists (rally: the nearest of the vehicle's "
+        "rally points that a checked straight route reaches)",
     )
     p.add_argument("--event-log", metavar="FILE", help="JSON-lines log of plans and uploads")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S wall seconds")

@@ -1033,13 +1033,36 @@ class _Decision:
                 self.set(hold_point=None, replan=None)
                 self.run_steps("stop", [SetMode(self.ap.rtl_mode)])
             return
-        point, safe = hold_point(self, s.hold_point)
+        point = rally_point(self, s.hold_point) if action == "rally" else None
+        if point is not None:
+            safe = True
+        else:
+            point, safe = hold_point(self, s.hold_point)
+            action = "hold"
         self.record("no_path", reason=reason, action=action, hold_point_enu_m=point,
                     hold_checked=safe)  # fmt: skip
         if s.hold_point is None or not np.allclose(point, s.hold_point):
             if self.state.replan is not None:
                 self.set(replan=replace(self.state.replan, point_enu_m=point, held=False))
             self.act(Hold(point))
+
+
+def rally_point(d: _Decision, current: np.ndarray | None) -> np.ndarray | None:
+    """The nearest rally point (the airspace's, ENU m) whose straight approach from here at
+    cruise speed and a hover of ``loop.hold_check_s`` there pass the check (risk and fence);
+    the current hold point first when it is one; None when none passes."""
+    pos = d.pos
+    hold_s = d.cfg.loop.hold_check_s
+
+    def order(p: np.ndarray) -> tuple[bool, float]:
+        return current is None or not np.allclose(p, current), float(np.hypot(*(p - pos)))
+
+    for p in sorted((np.array(r, float) for r in d.ctx.airspace.rally_enu_m), key=order):
+        t_arr = float(np.hypot(*(p - pos))) / d.speed
+        route = np.vstack([pos, p, p])
+        if d.check(route, np.array([0.0, max(t_arr, 1e-3), t_arr + hold_s])).free:
+            return p
+    return None
 
 
 def hold_point(d: _Decision, current: np.ndarray | None) -> tuple[np.ndarray, bool]:

@@ -37,6 +37,7 @@ from companion.airspace import (
     AirspaceError,
     from_fence_items,
     from_geojson,
+    from_rally_items,
     zone_record,
 )
 from companion.config import CompanionConfig
@@ -180,6 +181,7 @@ class Companion:
         self.events.record(
             "connected", flavor=ap.flavor, home=list(home), goal=list(self.goal_lla),
             goal_enu_m=goal_enu, zones=[zone_record(z) for z in airspace.zones],
+            rally_enu_m=[list(p) for p in airspace.rally_enu_m],
         )  # fmt: skip
 
     def _wait_home(self, deadline: float) -> tuple[float, float, float]:
@@ -237,7 +239,28 @@ class Companion:
         if zones:
             log.info("airspace: %d zones (%s), margin %.0f m", len(zones),
                      ", ".join(f"{z.kind} {z.name}" for z in zones), p.fence_margin_m)  # fmt: skip
-        return Airspace(tuple(zones), p.fence_margin_m)
+        airspace = Airspace(tuple(zones), p.fence_margin_m)
+        return replace(airspace, rally_enu_m=tuple(self._rally_points(airspace)))
+
+    def _rally_points(self, airspace: Airspace) -> list[tuple[float, float]]:
+        """The vehicle's rally points (mission type RALLY) that keep to the airspace (ENU m)."""
+        if not self.cfg.planning.read_fence:
+            return []
+        try:
+            items = self.missions.download(mavlink.MAV_MISSION_TYPE_RALLY)
+        except MissionError as exc:
+            log.warning("could not read the vehicle's rally points (%s)", exc)
+            return []
+        kept = []
+        for k, point in enumerate(from_rally_items(items, self.frame)):
+            why = airspace.violation(np.array(point))
+            if why is None:
+                kept.append(point)
+            else:
+                log.warning("rally point %d at %s dropped: it lies %s", k, np.round(point), why)
+        if kept:
+            log.info("rally points: %s", ", ".join(f"({e:.0f}, {n:.0f})" for e, n in kept))
+        return kept
 
     def _goal_from_vehicle_mission(self) -> tuple[float, float, float]:
         items = [i for i in self.missions.download() if i.is_nav and (i.x or i.y)]

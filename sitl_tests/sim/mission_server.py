@@ -20,11 +20,13 @@ autopilots differ, what each one does:
   ignored; re-request every ``rerequest_s``; 5 s without a message from the partner ends the
   transfer with STATUSTEXT "Operation timeout" and no ACK.
 
-Fence (mission_type 1): the fence given with ``--fence`` (``sitl_tests.sim.fence``) is served
-to a download and enforced; rally points (2) are not kept. A download of either with none gets
-MISSION_COUNT 0; a clear or an empty upload is ACCEPTED, and a non-empty upload is refused with
-MAV_MISSION_UNSUPPORTED (the fence is the file's) rather than claim to hold what it would not
-respect.
+Fence (mission_type 1) and rally points (2): stored and served like the mission, each in its
+own store (the fence given with ``--fence`` to start with, ``sitl_tests.sim.fence``). Their
+uploads are requested with MISSION_REQUEST_INT and replace the store only when complete, as
+both autopilots keep them; an item that is not a fence item (5000-5004) or a rally point
+(5100) is refused with MAV_MISSION_UNSUPPORTED, and a fence whose polygons do not close with
+MAV_MISSION_ERROR. An uploaded fence is enforced from then on (``on_fence``); a clear or an
+empty upload empties the store.
 
 Protocol timers run on the sim clock, as an autopilot's SITL does under speed-up.
 """
@@ -85,6 +87,9 @@ PX4_MISSION_FRAME_COMMANDS = frozenset(
     }
 )
 
+FENCE, RALLY = 1, 2
+SIDE_COMMANDS = {FENCE: frozenset({5000, 5001, 5002, 5003, 5004}), RALLY: frozenset({5100})}
+
 Send = Callable[[mavlink2.MAVLink_message, ClientKey | None], None]
 
 
@@ -101,6 +106,7 @@ class _Upload:
     attempts: int = 0
     use_int: bool = True
     stalled: bool = False
+    mtype: int = 0  # mission type: 0 mission, 1 fence, 2 rally
 
 
 @dataclass
@@ -128,7 +134,9 @@ class MissionServer:
         self.rerequest_s = rerequest_s
         self.max_items = max_items
         self.faults = faults
-        self.fence: list[mi.MissionItem] = []  # the FENCE mission (mission type 1), served as is
+        # The FENCE (mission type 1) and RALLY (2) missions, and what applies an uploaded fence.
+        self.side: dict[int, list[mi.MissionItem]] = {FENCE: [], RALLY: []}
+        self.on_fence: Callable[[list[mi.MissionItem]], None] | None = None
         self._reject_pending = faults.reject_upload
         self._stall_pending = faults.stall_upload
         self._uploads_started = 0
@@ -161,10 +169,11 @@ class MissionServer:
             self._text(text, 4)
 
     def _request(self, up: _Upload, retry: bool) -> None:
+        seq, t = up.expected, up.mtype
         if up.use_int:
-            msg = mavlink2.MAVLink_mission_request_int_message(up.sysid, up.compid, up.expected, 0)
+            msg = mavlink2.MAVLink_mission_request_int_message(up.sysid, up.compid, seq, t)
         else:
-            msg = mavlink2.MAVLink_mission_request_message(up.sysid, up.compid, up.expected, 0)
+            msg = mavlink2.MAVLink_mission_request_message(up.sysid, up.compid, seq, t)
         up.last_request_s = self.t_s
         log.debug("mission upload: request seq %d", up.expected)
         if retry:
@@ -217,7 +226,7 @@ class MissionServer:
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
         mtype = getattr(msg, "mission_type", 0)
         if mtype != 0:
-            self._ack(key, sysid, compid, ACCEPTED if msg.count == 0 else UNSUPPORTED, mtype)
+            self._side_count(key, sysid, compid, mtype, msg.count)
             return
         up = self.upload
         if up is not None:
@@ -271,6 +280,52 @@ class MissionServer:
         log.info("mission upload: MISSION_COUNT %d from %s", msg.count, key)
         self._request(self.upload, retry=False)
 
+    def _side_count(self, key: ClientKey, sysid: int, compid: int, mtype: int, count: int) -> None:
+        """MISSION_COUNT of a fence or rally upload (module docstring)."""
+        if mtype not in self.side or (self.upload is not None and self.upload.key != key):
+            self._ack(key, sysid, compid, UNSUPPORTED if mtype not in self.side else DENIED, mtype)
+            return
+        if count == 0:
+            self._store_side(mtype, [])
+            self._ack(key, sysid, compid, ACCEPTED, mtype)
+            return
+        self.upload = _Upload(key, sysid, compid, count, buffer=[None] * count,
+                              last_progress_s=self.t_s, mtype=mtype)  # fmt: skip
+        log.info("%s upload: MISSION_COUNT %d", "fence" if mtype == FENCE else "rally", count)
+        self._request(self.upload, retry=False)
+
+    def _side_item(self, key: ClientKey, msg, up: _Upload) -> None:
+        """An item of a fence or rally upload: kept aside until the last one arrives."""
+        if key != up.key or msg.seq != up.expected or getattr(msg, "mission_type", 0) != up.mtype:
+            return  # re-requested on the timer
+        item = mi.item_from_message(msg)
+        if item.command not in SIDE_COMMANDS[up.mtype]:
+            self.upload = None
+            self._ack(key, up.sysid, up.compid, UNSUPPORTED, up.mtype)
+            return
+        up.buffer[msg.seq] = item
+        up.expected += 1
+        up.last_progress_s = self.t_s
+        if up.expected < up.count:
+            self._request(up, retry=False)
+            return
+        self.upload = None
+        try:
+            self._store_side(up.mtype, [it for it in up.buffer if it is not None])
+        except ValueError as exc:
+            log.info("fence upload refused: %s", exc)
+            self._ack(key, up.sysid, up.compid, ERROR, up.mtype)
+            return
+        self._ack(key, up.sysid, up.compid, ACCEPTED, up.mtype)
+
+    def _store_side(self, mtype: int, items: list[mi.MissionItem]) -> None:
+        """Replace the fence or rally store; a fence is handed to ``on_fence`` (which raises
+        ValueError for one it cannot enforce, and then nothing is replaced)."""
+        items = [replace(it, mission_type=mtype) for it in items]
+        if mtype == FENCE and self.on_fence is not None:
+            self.on_fence(items)
+        self.side[mtype] = items
+
     def _validate(self, item: mi.MissionItem, use_int: bool) -> int:
         if item.command not in mi.MISSION_COMMANDS:
             return UNSUPPORTED
@@ -299,6 +354,9 @@ class MissionServer:
     def _on_item(self, key: ClientKey, msg) -> None:
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
         up = self.upload
+        if up is not None and up.mtype != 0:
+            self._side_item(key, msg, up)
+            return
         if up is None:
             if self.flavor.atomic_upload and msg.seq == self.last_upload_count - 1:
                 self._ack(key, sysid, compid, ACCEPTED)  # PX4: last item again, ACK was lost
@@ -390,7 +448,7 @@ class MissionServer:
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
         mtype = getattr(msg, "mission_type", 0)
         if mtype != 0:
-            count = len(self.fence) if mtype == 1 else 0
+            count = len(self.side.get(mtype, []))
             self.send(mavlink2.MAVLink_mission_count_message(sysid, compid, count, mtype), key)
             return
         if self.upload is not None:
@@ -405,11 +463,12 @@ class MissionServer:
 
     def _on_request(self, key: ClientKey, msg) -> None:
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
-        if getattr(msg, "mission_type", 0) == 1 and 0 <= msg.seq < len(self.fence):
-            f = self.fence[msg.seq]
+        side = self.side.get(getattr(msg, "mission_type", 0), [])
+        if 0 <= msg.seq < len(side):
+            f = side[msg.seq]
             self.send(mavlink2.MAVLink_mission_item_int_message(
                 sysid, compid, f.seq, f.frame, f.command, 0, 1, f.param1, f.param2, f.param3,
-                f.param4, f.x, f.y, f.z, 1), key)  # fmt: skip
+                f.param4, f.x, f.y, f.z, f.mission_type), key)  # fmt: skip
             return
         if getattr(msg, "mission_type", 0) != 0:
             self._ack(key, sysid, compid, ERROR, msg.mission_type)
@@ -521,6 +580,8 @@ class MissionServer:
             else:
                 self._text("WPM: IGN CLEAR CMD: Busy", 2)
             return
+        for t in self.side if mtype == 255 else [mtype] if mtype in self.side else []:
+            self._store_side(t, [])
         if mtype in (0, 255):
             v = self.vehicle
             running = v.mode == "AUTO" and v.armed and v.mission_started and not v.mission_complete

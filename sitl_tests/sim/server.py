@@ -30,11 +30,17 @@ from sitl_tests.sim import lockstep
 from sitl_tests.sim import traffic as tr
 from sitl_tests.sim.commands import Commands
 from sitl_tests.sim.faults import FaultChannel, FaultSpec, parse_faults
-from sitl_tests.sim.fence import fence_items, load_fence
+from sitl_tests.sim.fence import (
+    fence_items,
+    load_fence,
+    load_rally,
+    rally_items,
+    zones_from_items,
+)
 from sitl_tests.sim.flavors import FLAVORS, MAV_TYPE_QUADROTOR, PROTOCOL_ITEM_TIMEOUT_S
 from sitl_tests.sim.hostile import Flood, spoofed
 from sitl_tests.sim.link import ClientKey, Encoder, Link
-from sitl_tests.sim.mission_server import MissionServer
+from sitl_tests.sim.mission_server import FENCE, RALLY, MissionServer
 from sitl_tests.sim.params import Params
 from sitl_tests.sim.telemetry import HOME_POSITION, StreamTable, Telemetry
 from sitl_tests.sim.vehicle import Vehicle
@@ -94,7 +100,9 @@ def build_parser(prog: str | None) -> argparse.ArgumentParser:
     ap.add_argument("--flavor", choices=sorted(FLAVORS), default="ardupilot")
     ap.add_argument("--home", default=DEFAULT_HOME, help="LAT,LON,ALT (deg, deg, m AMSL)")
     ap.add_argument("--traffic", help="traffic JSON file (intruders)")
-    ap.add_argument("--fence", help="geofence JSON (ENU zones; sitl_tests/sim/fence.py), enforced")
+    ap.add_argument(
+        "--fence", help="geofence JSON (ENU zones, rally points; sitl_tests/sim/fence.py), enforced"
+    )
     ap.add_argument("--speedup", type=float, default=1.0, help="sim time per wall time")
     ap.add_argument(
         "--lockstep",
@@ -189,7 +197,10 @@ class Sim:
         )
         self.params = Params(self.vehicle)
         self.fence = load_fence(args.fence) if args.fence else []
-        self.server.fence = fence_items(self.fence, self.vehicle.enu_to_lla)
+        self.server.side[FENCE] = fence_items(self.fence, self.vehicle.enu_to_lla)
+        rally = load_rally(args.fence) if args.fence else []
+        self.server.side[RALLY] = rally_items(rally, self.vehicle.enu_to_lla)
+        self.server.on_fence = self._fence_uploaded
         self.breached = False
         rng_hostile = np.random.default_rng(rng.integers(2**63))
         self.flood = None if faults.flood is None else Flood(*faults.flood, rng_hostile)
@@ -310,6 +321,14 @@ class Sim:
         if self.truth is not None and self.steps % TRUTH_EVERY_STEPS == 0:
             self._write_truth()
         self._drain_events()
+
+    def _fence_uploaded(self, items: list) -> None:
+        """An uploaded FENCE mission replaces the enforced fence (ValueError: refused)."""
+        v = self.vehicle
+        self.fence = zones_from_items(
+            items, lambda lat, lon: v.lla_to_enu(lat, lon, v.home_lla[2])[:2]
+        )
+        log.info("fence: %d zones uploaded", len(self.fence))
 
     def _check_fence(self) -> None:
         """ArduCopter's FENCE_ACTION RTL (sitl_tests/sim/fence.py): a breach in flight is told
