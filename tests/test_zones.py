@@ -8,6 +8,7 @@ import pytest
 from planner.rrt import PlannerConfig, plan
 from planner.scenario import ScenarioError, build_scenario, scenario_from_dict
 from planner.zones import Zone, path_in_zones, point_in_zones, zone_arrays, zones_segment_ok
+from tests.planner_checks import zone_clearance
 
 # A non-convex exclusion polygon (a "U" open to the north) and an exclusion circle inside an
 # inclusion square.
@@ -17,31 +18,6 @@ ZONES = [
     Zone("exclusion", center=np.array([100.0, 30.0]), radius_m=15.0),
     Zone("inclusion", polygon=np.array([[-50, -50], [150, -50], [150, 120], [-50, 120]])),
 ]
-
-
-def _clearance(zones: list[Zone], pts: np.ndarray) -> np.ndarray:
-    """Signed distance of each point (N, 2) to the nearest wrong side (> 0: keeps to every
-    zone), by brute force over every edge."""
-    worst = np.full(len(pts), np.inf)
-    for z in zones:
-        if z.polygon is not None:
-            p = z.polygon
-            a, b = p, np.roll(p, -1, axis=0)  # edges a -> b
-            ab = b - a
-            t = np.clip(np.einsum("nek,ek->ne", pts[:, None] - a, ab) / (ab**2).sum(1), 0, 1)
-            d = np.linalg.norm(a + t[..., None] * ab - pts[:, None], axis=2).min(axis=1)
-            # even-odd rule
-            y1, y2 = a[:, 1], b[:, 1]
-            x_cross = a[:, 0] + (pts[:, 1:2] - y1) * ab[:, 0] / np.where(ab[:, 1] == 0, 1, ab[:, 1])
-            hits = ((y1 > pts[:, 1:2]) != (y2 > pts[:, 1:2])) & (pts[:, 0:1] < x_cross)
-            inside = hits.sum(axis=1) % 2 == 1
-            ok = inside if z.kind == "inclusion" else ~inside
-        else:
-            r = np.hypot(*(pts - z.center).T)
-            d = np.abs(r - z.radius_m)
-            ok = (r < z.radius_m) if z.kind == "inclusion" else (r > z.radius_m)
-        worst = np.minimum(worst, np.where(ok, d, -d))
-    return worst
 
 
 @pytest.mark.parametrize("margin", [0.0, 5.0])
@@ -54,7 +30,7 @@ def test_segment_checks_agree_with_dense_sampling(margin):
     for _ in range(2000):
         a, b = rng.uniform([-60, -60], [160, 130], (2, 2))
         f = np.linspace(0.0, 1.0, 2001)[:, None]
-        worst = _clearance(ZONES, a + f * (b - a)).min()
+        worst = zone_clearance(ZONES, a + f * (b - a)).min()
         step = np.hypot(*(b - a)) / 2000
         if zones_segment_ok(arrays, a[0], a[1], b[0], b[1]):
             free += 1
