@@ -14,6 +14,8 @@ iterations per second. When the `ompl` Python bindings are importable, OMPL's RR
 InformedRRT* and RRT run on the same problem with a Python state-validity checker and an exact
 Python motion validator (the same exact ellipse test and, with zones, the same exact zone
 checks ``zones_point_ok`` / ``zones_segment_ok``), and the ratios are printed side by side.
+OMPL's paths end at a state inside the goal disc (often the goal point); their cost is taken up
+to where they first enter it (``cut_at_disc``), as ccrrt's paths end on the disc.
 
     python bench/plan_bench.py [--scenario paper|zones|both] [--seeds 20]
                                [--budgets 0.05 0.2 1.0] [--no-ompl]
@@ -88,6 +90,25 @@ def run_ccrrt(sc: Scenario, algorithm: str, seeds: range, budgets: list[float]) 
     return out
 
 
+def cut_at_disc(points: np.ndarray, centre: np.ndarray, radius: float) -> float:
+    """Length (m) of the polyline up to where it first enters the disc (as ccrrt's paths end:
+    OMPL's end at a state inside it, often the goal point itself)."""
+    total = 0.0
+    for a, b in zip(points[:-1], points[1:], strict=True):
+        d, f = b - a, a - centre
+        if np.hypot(*f) <= radius:
+            return total
+        # |f + s d| = radius, smallest s in [0, 1]
+        qa, qb, qc = d @ d, 2.0 * f @ d, f @ f - radius**2
+        disc = qb * qb - 4.0 * qa * qc
+        if qa > 0.0 and disc >= 0.0:
+            s = (-qb - math.sqrt(disc)) / (2.0 * qa)
+            if 0.0 <= s <= 1.0:
+                return total + s * math.sqrt(qa)
+        total += math.sqrt(qa)
+    return total
+
+
 def run_ompl(sc: Scenario, name: str, seeds: range, budgets: list[float]) -> dict | None:
     try:
         from ompl import base as ob
@@ -158,7 +179,11 @@ def run_ompl(sc: Scenario, name: str, seeds: range, budgets: list[float]) -> dic
         if not pdef.hasExactSolution():
             return elapsed, np.inf, 0
         iters = planner.numIterations() if hasattr(planner, "numIterations") else 0
-        return elapsed, pdef.getSolutionPath().length(), iters
+        path = pdef.getSolutionPath()
+        pts = np.array(
+            [[path.getState(k)[0], path.getState(k)[1]] for k in range(path.getStateCount())]
+        )
+        return elapsed, cut_at_disc(pts, sc.goal, sc.goal_radius), iters
 
     out = {
         "first_s": statistics.median(solve(s, 5.0, True)[0] for s in seeds),

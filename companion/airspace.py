@@ -10,6 +10,12 @@ Two sources, combined:
   orders them), a FeatureCollection of Polygon features and of Point features with a
   ``radius_m`` property (circles); ``properties.kind`` is "exclusion" (default) or "inclusion".
 
+The fence's parameters add what the FENCE mission does not hold (read by PARAM_REQUEST_READ,
+``fence_from_params``): ArduPilot, when FENCE_ENABLE is 1, a maximum altitude FENCE_ALT_MAX
+(FENCE_TYPE bit 1) and a circle of FENCE_RADIUS round home (bit 2), and its FENCE_MARGIN; PX4
+GF_MAX_VER_DIST (a maximum altitude above home) and GF_MAX_HOR_DIST (a circle round home), each
+when above 0. A route altitude above the maximum (less the check margin) is refused.
+
 Rally points (mission type RALLY, MAV_CMD_NAV_RALLY_POINT 5100 at x = lat, y = lon) are the
 safe places ``loop.no_path_action = "rally"`` flies to; one that breaks the fence is dropped.
 
@@ -51,6 +57,8 @@ class Airspace:
     zones: tuple[Zone, ...] = ()
     margin_m: float = 0.0
     rally_enu_m: tuple[tuple[float, float], ...] = ()
+    alt_max_rel_m: float | None = None  # the fence's maximum altitude above home (m)
+    alt_source: str = ""  # the parameter it came from
 
     def __bool__(self) -> bool:
         return bool(self.zones)
@@ -65,6 +73,60 @@ class Airspace:
         return zone_violation(
             self.zones, self.margin_m if margin_m is None else margin_m, point_enu_m
         )
+
+    def altitude_violation(self, alt_rel_m: float) -> str | None:
+        """Why a route at ``alt_rel_m`` above home breaks the fence's maximum altitude (with
+        the check margin), or None."""
+        if self.alt_max_rel_m is None or alt_rel_m <= self.alt_max_rel_m - self.check_margin_m:
+            return None
+        return (
+            f"above the fence's maximum altitude {self.alt_max_rel_m:g} m above home "
+            f"({self.alt_source}) less the {self.check_margin_m:g} m margin"
+        )
+
+
+FENCE_PARAMS = {
+    "ardupilot": ("FENCE_ENABLE", "FENCE_TYPE", "FENCE_ALT_MAX", "FENCE_RADIUS", "FENCE_MARGIN"),
+    "px4": ("GF_MAX_VER_DIST", "GF_MAX_HOR_DIST"),
+}
+
+
+@dataclass(frozen=True)
+class FenceParams:
+    """What a flavor's fence parameters add (module docstring): a maximum altitude above home
+    (m), a circle round home (radius m), the autopilot's own margin (m), where each came from."""
+
+    alt_max_rel_m: float | None = None
+    home_radius_m: float | None = None
+    margin_m: float = 0.0
+    alt_source: str = ""
+    radius_source: str = ""
+
+
+def fence_from_params(flavor: str, values: dict[str, float]) -> FenceParams:
+    """The fence parameters' limits from the values read (missing names count as absent)."""
+    if flavor == "ardupilot":
+        if values.get("FENCE_ENABLE", 0.0) != 1.0:
+            return FenceParams()
+        kind = int(values.get("FENCE_TYPE", 0.0))
+        alt = values.get("FENCE_ALT_MAX") if kind & 1 else None
+        radius = values.get("FENCE_RADIUS") if kind & 2 else None
+        return FenceParams(alt, radius, values.get("FENCE_MARGIN", 0.0),
+                           "FENCE_ALT_MAX", "FENCE_RADIUS")  # fmt: skip
+    if flavor == "px4":
+        alt = values.get("GF_MAX_VER_DIST", 0.0)
+        radius = values.get("GF_MAX_HOR_DIST", 0.0)
+        return FenceParams(alt if alt > 0.0 else None, radius if radius > 0.0 else None, 0.0,
+                           "GF_MAX_VER_DIST", "GF_MAX_HOR_DIST")  # fmt: skip
+    return FenceParams()
+
+
+def home_circle(params: FenceParams) -> tuple[Zone, ...]:
+    """The inclusion circle round home (ENU origin) that the parameters set, if any."""
+    if params.home_radius_m is None or params.home_radius_m <= 0.0:
+        return ()
+    return (_zone("inclusion", params.radius_source, center=np.zeros(2),
+                  radius_m=params.home_radius_m),)  # fmt: skip
 
 
 def zone_record(z: Zone) -> dict:

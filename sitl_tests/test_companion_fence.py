@@ -128,3 +128,33 @@ def test_no_route_with_rally_flies_to_the_vehicles_rally_point_and_holds_there(t
     assert last["mode"] == "GUIDED" and np.hypot(*last["vel_enu_mps"][:2]) < 0.5
     assert np.hypot(*(np.asarray(last["enu_m"][:2]) - rally[1])) < 5.0
     assert not summary["loss_of_separation"]
+
+
+def test_a_route_above_the_fences_maximum_altitude_is_refused_with_status_2(tmp_path, capsys):
+    """ArduPilot's altitude fence (FENCE_TYPE bit 1, FENCE_ALT_MAX) is read by parameter:
+    a route altitude above it, less the check margin, exits 2 before anything is uploaded.
+    (The fenced flights above run with the sim's FENCE_TYPE 4: no altitude limit.)"""
+    fence = _fence(tmp_path, [{"polygon": WALL, "kind": "exclusion"}])
+    home = ",".join(str(x) for x in DEFAULT_HOME)
+    sim, port = start_sim(["--flavor", "ardupilot", f"--home={home}", "--speedup", "5",
+                           "--fence", fence], tmp_path)  # fmt: skip
+    try:
+        from sitl_tests.mav_client import Client
+
+        c = Client(port)
+        try:
+            c.connect()
+            for name, value, ptype in (("FENCE_TYPE", 5.0, 2), ("FENCE_ALT_MAX", 28.0, 9)):
+                c.mav.param_set_send(1, 1, name.encode(), value, ptype)
+                assert c.recv("PARAM_VALUE", 2.0, lambda m, n=name: m.param_id == n)
+        finally:
+            c.close()
+        lat, lon, _ = EnuFrame(*DEFAULT_HOME).to_lla(np.array([0.0, 600.0, 0.0]))
+        status = companion_main(["--connect", f"udpout:127.0.0.1:{port}",
+                                 "--goal", f"{lat},{lon},30", "--alt", "30"])  # fmt: skip
+    finally:
+        sim.stop()
+    assert status == 2
+    err = capsys.readouterr().err
+    assert "route altitude 30 m" in err and "28 m above home (FENCE_ALT_MAX)" in err
+    assert "MISSION_COUNT" not in (tmp_path / "sim.log").read_text()

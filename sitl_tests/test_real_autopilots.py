@@ -249,7 +249,9 @@ def test_a_fenced_flight_keeps_out_of_the_exclusion_zone(tmp_path, flavor):
     fence = tmp_path / "fence.json"
     rally = [[-300.0, 100.0], [300.0, 600.0]]  # read back as the vehicle's rally points
     fence.write_text(
-        json.dumps({"zones": [{"polygon": wall, "kind": "exclusion"}], "rally": rally})
+        json.dumps(
+            {"zones": [{"polygon": wall, "kind": "exclusion"}], "rally": rally, "alt_max": 100.0}
+        )
     )
     scenario = DemoScenario("demo_crossing.json", (0.0, 700.0), flavor, fence=str(fence))
     summary, truth, events, _ = run_demo(
@@ -260,6 +262,7 @@ def test_a_fenced_flight_keeps_out_of_the_exclusion_zone(tmp_path, flavor):
     connected = next(e for e in events if e["event"] == "connected")
     assert len(connected["zones"]) == 1  # read back from the autopilot
     assert np.allclose(connected["rally_enu_m"], rally, atol=0.5), connected["rally_enu_m"]
+    assert connected["alt_max_rel_m"] == pytest.approx(100.0)  # FENCE_ALT_MAX / GF_MAX_VER_DIST
     texts = [t for r in truth for t in r.get("statustext", [])]
     # ArduCopter says "PreArm: Fence enabled, need position estimate" until its EKF has a
     # position (the companion's arming is retried); a breach would say "breach".

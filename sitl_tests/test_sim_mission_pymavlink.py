@@ -118,3 +118,26 @@ def test_client_cancel_with_ack_15(start_sim, client_factory, flavor):
     else:
         assert len(late) >= 8  # re-requests every 0.25 sim s go on
     assert c.upload(items) == 0  # and a new upload is accepted at once
+
+
+@pytest.mark.parametrize("flavor", ["ardupilot", "px4"])
+def test_integer_parameters_travel_as_each_autopilot_sends_them(start_sim, client_factory, flavor):
+    """Measured on the real SITLs: ArduPilot casts an integer parameter to the float field
+    (FENCE_TYPE 7 -> 7.0), PX4 copies its bytes (GF_ACTION 2 -> 2.8e-45); a PX4 PARAM_SET is
+    read the same way, so 3 must be sent as its bytes."""
+    import struct
+
+    sim = start_sim("--flavor", flavor, "--speedup", "5")
+    c = client_factory(sim.port)
+    c.connect()
+    name, value, ptype = ("FENCE_TYPE", 7, 2) if flavor == "ardupilot" else ("GF_ACTION", 2, 6)
+
+    def field(v: int) -> float:
+        return float(v) if flavor == "ardupilot" else struct.unpack("<f", struct.pack("<i", v))[0]
+
+    c.mav.param_request_read_send(1, 1, name.encode(), -1)
+    msg = c.recv("PARAM_VALUE", 2.0, lambda m: m.param_id == name)
+    assert msg.param_type == ptype and msg.param_value == pytest.approx(field(value), abs=0)
+    c.mav.param_set_send(1, 1, name.encode(), field(3), ptype)
+    msg = c.recv("PARAM_VALUE", 2.0, lambda m: m.param_id == name)
+    assert msg.param_value == pytest.approx(field(3), abs=0)

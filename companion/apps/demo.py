@@ -295,9 +295,10 @@ def _fly_real(flavor, traffic, truth_path, speedup, seed, cfg, workdir, goal, fe
 def install_fence(url: str, flavor: str, fence_path: str, cfg: CompanionConfig) -> None:
     """Upload a fence file (``sitl_tests/sim/fence.py``'s ENU zones around DEFAULT_HOME) to a
     real autopilot as its FENCE mission and enable it: ArduCopter FENCE_TYPE 4 (polygons and
-    the fence items' circles only: its default also has a 300 m circle round home) and
-    FENCE_ENABLE 1, breach action its default RTL; PX4 GF_ACTION 3 (RTL). The file's rally
-    points, if any, go up as the RALLY mission."""
+    the fence items' circles only: its default 7 also has a FENCE_RADIUS circle round home,
+    150 m) and FENCE_ENABLE 1, breach action its default RTL; PX4 GF_ACTION 3 (RTL). The
+    file's rally points, if any, go up as the RALLY mission, and its ``alt_max`` (m above home)
+    as the altitude fence: ArduCopter FENCE_TYPE 5 and FENCE_ALT_MAX, PX4 GF_MAX_VER_DIST."""
     from companion.airspace import fence_items, rally_items
     from companion.geodesy import EnuFrame
     from companion.mavlink.link import mavlink
@@ -315,12 +316,17 @@ def install_fence(url: str, flavor: str, fence_path: str, cfg: CompanionConfig) 
         if doc.get("rally"):
             rally = rally_items(doc["rally"], EnuFrame(*DEFAULT_HOME), cfg.planning.alt_rel_m)
             MissionClient(link).upload(rally, mavlink.MAV_MISSION_TYPE_RALLY)
-        int8 = mavlink.MAV_PARAM_TYPE_INT8
+        int8, real = mavlink.MAV_PARAM_TYPE_INT8, mavlink.MAV_PARAM_TYPE_REAL32
+        alt_max = doc.get("alt_max")
         if flavor == "ardupilot":
-            set_param(link, "FENCE_TYPE", 4, int8)
+            set_param(link, "FENCE_TYPE", 4 if alt_max is None else 5, int8)
+            if alt_max is not None:
+                set_param(link, "FENCE_ALT_MAX", float(alt_max), real)
             set_param(link, "FENCE_ENABLE", 1, int8)
         else:
             set_param(link, "GF_ACTION", 3, mavlink.MAV_PARAM_TYPE_INT32)
+            if alt_max is not None:
+                set_param(link, "GF_MAX_VER_DIST", float(alt_max), real)
     finally:
         link.close()
 

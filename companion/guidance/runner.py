@@ -33,11 +33,15 @@ from typing import Any
 import numpy as np
 
 from companion.airspace import (
+    FENCE_PARAMS,
     Airspace,
     AirspaceError,
+    FenceParams,
+    fence_from_params,
     from_fence_items,
     from_geojson,
     from_rally_items,
+    home_circle,
     zone_record,
 )
 from companion.config import CompanionConfig
@@ -69,6 +73,7 @@ from companion.guidance.machine import (
 )
 from companion.mavlink.link import MavLink, mavlink
 from companion.mavlink.mission_client import MissionClient, MissionError, ProtocolTimeouts
+from companion.mavlink.params import ParamError, get_param
 from companion.mavlink.vehicle import Vehicle, VehicleCommandError, ned_to_enu
 from companion.mavlink.verify import mission_differences
 from companion.traffic.intake import TrafficIntake
@@ -174,6 +179,10 @@ class Companion:
         why = airspace.violation(goal_enu)
         if why is not None:
             raise AirspaceError(f"goal {list(self.goal_lla)} lies {why}: refusing to plan")
+        why = airspace.altitude_violation(self.cfg.planning.alt_rel_m)
+        if why is not None:
+            alt = self.cfg.planning.alt_rel_m
+            raise AirspaceError(f"route altitude {alt:g} m above home is {why}: refusing to plan")
         self.ctx = Context(
             self.cfg, autopilot, self.frame, home, goal_enu, self.cfg.loop.fly, listening_s,
             airspace,
@@ -182,6 +191,7 @@ class Companion:
             "connected", flavor=ap.flavor, home=list(home), goal=list(self.goal_lla),
             goal_enu_m=goal_enu, zones=[zone_record(z) for z in airspace.zones],
             rally_enu_m=[list(p) for p in airspace.rally_enu_m],
+            alt_max_rel_m=airspace.alt_max_rel_m, fence_margin_m=airspace.margin_m,
         )  # fmt: skip
 
     def _wait_home(self, deadline: float) -> tuple[float, float, float]:
@@ -234,13 +244,32 @@ class Companion:
                 log.warning("could not read the vehicle's fence (%s): planning without it", exc)
                 items = []
             zones += from_fence_items(items, self.frame)
+        limits = self._fence_params() if p.read_fence else FenceParams()
+        zones += home_circle(limits)
         if p.fence_file:
             zones += from_geojson(p.fence_file, self.frame)
+        # The check margin (half the planning one) keeps at least the autopilot's own margin.
+        margin = max(p.fence_margin_m, 2.0 * limits.margin_m)
         if zones:
             log.info("airspace: %d zones (%s), margin %.0f m", len(zones),
-                     ", ".join(f"{z.kind} {z.name}" for z in zones), p.fence_margin_m)  # fmt: skip
-        airspace = Airspace(tuple(zones), p.fence_margin_m)
+                     ", ".join(f"{z.kind} {z.name}" for z in zones), margin)  # fmt: skip
+        if limits.alt_max_rel_m is not None:
+            log.info("airspace: maximum altitude %.0f m above home (%s)", limits.alt_max_rel_m,
+                     limits.alt_source)  # fmt: skip
+        airspace = Airspace(tuple(zones), margin, alt_max_rel_m=limits.alt_max_rel_m,
+                            alt_source=limits.alt_source)  # fmt: skip
         return replace(airspace, rally_enu_m=tuple(self._rally_points(airspace)))
+
+    def _fence_params(self) -> FenceParams:
+        """The flavor's fence parameters (PARAM_REQUEST_READ; one that does not answer is
+        left out with a warning)."""
+        values = {}
+        for name in FENCE_PARAMS.get(self.vehicle.flavor, ()):
+            try:
+                values[name] = get_param(self.link, name)
+            except ParamError as exc:
+                log.warning("fence parameter not read: %s", exc)
+        return fence_from_params(self.vehicle.flavor, values)
 
     def _rally_points(self, airspace: Airspace) -> list[tuple[float, float]]:
         """The vehicle's rally points (mission type RALLY) that keep to the airspace (ENU m)."""

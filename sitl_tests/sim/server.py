@@ -196,6 +196,10 @@ class Sim:
             self.flavor, self.vehicle, self.server, self.streams, self.telemetry, self.send
         )
         self.params = Params(self.vehicle)
+        if args.fence and self.flavor.name == "ardupilot":
+            # The file's fence is on, polygons and the fence items' circles only (as the real
+            # ArduCopter tests set it: FENCE_TYPE 4).
+            self.params.values.update(FENCE_ENABLE=1.0, FENCE_TYPE=4.0)
         self.fence = load_fence(args.fence) if args.fence else []
         self.server.side[FENCE] = fence_items(self.fence, self.vehicle.enu_to_lla)
         rally = load_rally(args.fence) if args.fence else []
