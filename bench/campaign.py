@@ -12,6 +12,7 @@ separation over the protected radius, loss-of-separation runs with the 95 % Clop
 interval of the rate, and the time spent without a checked route.
 
     python bench/campaign.py [--seeds 5] [--geometry NAME ...] [--json out.json]
+                             [--risk-model ellipse|halfplane]
 
 What the risk bound promises (README, "The guarantee"): at each plan, P(a loss of separation
 within the committed horizon) <= Delta under the tracker's predictions. A whole flight spans
@@ -25,6 +26,7 @@ import json
 import logging
 import tempfile
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +34,7 @@ from scipy.stats import binomtest
 
 from companion.apps.demo import DemoScenario, run_demo
 from companion.config import CompanionConfig
+from planner.chance import RISK_MODELS
 
 GOAL = (0.0, 800.0)
 CRUISE = 10.0
@@ -244,9 +247,12 @@ def main() -> int:
     p.add_argument("--geometry", nargs="*", choices=sorted(GEOMETRIES), default=None)
     p.add_argument("--max-s", type=float, default=400.0, help="sim seconds per flight")
     p.add_argument("--json", help="write every run's figures here")
+    p.add_argument("--risk-model", choices=RISK_MODELS, default="ellipse",
+                   help="planning.risk_model (planner/chance.py)")  # fmt: skip
     args = p.parse_args()
     logging.basicConfig(level=logging.ERROR)
     cfg = CompanionConfig()
+    cfg = replace(cfg, planning=replace(cfg.planning, risk_model=args.risk_model))
     radius = cfg.planning.protected_radius_m
     ref = fly(None, 0, cfg, args.max_s)
     print(f"no traffic: {ref['time_s']:.1f} s, {ref['flown_m']:.0f} m flown", flush=True)

@@ -281,7 +281,11 @@ class PlanningConfig:
     """GeoJSON fence (WGS84; companion/airspace.py) for a vehicle that keeps none; its zones
     are added to the vehicle's own."""
     read_fence: bool = True
-    """Download the vehicle's fence (mission type FENCE) at start and plan inside it."""
+    """Download the vehicle's fence (mission type FENCE), its fence parameters and rally points
+    at start and plan inside the fence."""
+    fence_refresh_s: float | None = 10.0
+    """Vehicle seconds between re-reads of the vehicle's FENCE mission in flight (a fence
+    changed by a ground station applies from the next check); None: read once, at start."""
     fence_margin_m: float = 10.0
     """Routes keep this far (m) from every fence boundary when planned, half of it when
     checked: the autopilot's fence margin (ArduPilot FENCE_MARGIN, 2 m by default) plus the
@@ -554,6 +558,8 @@ def _validate_loop_sections(cfg: CompanionConfig, where: str) -> None:
         positive["planning.work_rate_hz"] = planning.work_rate_hz
     if planning.committed_horizon_s is not None:
         positive["planning.committed_horizon_s"] = planning.committed_horizon_s
+    if planning.fence_refresh_s is not None:
+        positive["planning.fence_refresh_s"] = planning.fence_refresh_s
     for i, wait in enumerate(loop.wait_options_s):
         positive[f"loop.wait_options_s[{i}]"] = wait
     for name, value in positive.items():

@@ -158,3 +158,25 @@ def test_a_route_above_the_fences_maximum_altitude_is_refused_with_status_2(tmp_
     err = capsys.readouterr().err
     assert "route altitude 30 m" in err and "28 m above home (FENCE_ALT_MAX)" in err
     assert "MISSION_COUNT" not in (tmp_path / "sim.log").read_text()
+
+
+def test_a_fence_changed_in_flight_is_read_again_and_kept_to(tmp_path):
+    """The sim's fence gains the wall 30 s into the flight (as a ground station's upload would
+    change it): the companion re-reads the FENCE mission (every planning.fence_refresh_s), finds
+    the straight route crossing the new zone, replans round it, and the sim sees no breach."""
+    area = _fence(tmp_path, [{"polygon": AREA, "kind": "inclusion"}])
+    walled = tmp_path / "walled.json"
+    walled.write_text(json.dumps({"zones": _FENCE}))
+    sc = DemoScenario(None, (0.0, 800.0), "ardupilot", fence=area, fence_change=(30.0, str(walled)))
+    summary, truth, events, _ = run_demo(sc, 20.0, 1, CompanionConfig(), tmp_path, max_s=300.0)
+    assert summary["reached_goal"], summary
+    changed = [e for e in events if e["event"] == "fence_changed"]
+    assert len(changed) == 1 and len(changed[0]["zones"]) == 2
+    assert (
+        30.0 <= changed[0]["t_vehicle_s"] <= 30.0 + CompanionConfig().planning.fence_refresh_s + 2
+    )
+    flying = [r["ownship"] for r in truth if r["ownship"]["armed"]]
+    assert not any(o["fence_breach"] for o in flying)
+    assert not any(_inside(WALL, *o["enu_m"][:2]) for o in flying)
+    at_wall = [o["enu_m"][0] for o in flying if 380.0 <= o["enu_m"][1] <= 430.0]
+    assert at_wall and min(abs(x) for x in at_wall) > 250.0  # round the wall's end

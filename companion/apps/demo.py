@@ -45,6 +45,7 @@ class DemoScenario:
     flavor: str = "ardupilot"
     description: str = ""
     fence: str | None = None  # the simulated autopilot's geofence (sitl_tests/sim/fence.py)
+    fence_change: tuple[float, str] | None = None  # sim only: (sim s, file) a new fence
 
 
 SCENARIOS = {
@@ -231,6 +232,8 @@ def _fly_sim(sc, traffic, truth_path, speedup, seed, cfg, workdir, faults, rereq
         args += ["--traffic", str(traffic)]
     if sc.fence is not None:
         args += ["--fence", str(SCENARIO_DIR / sc.fence)]
+    if sc.fence_change is not None:
+        args += ["--fence-change", f"{sc.fence_change[0]}:{SCENARIO_DIR / sc.fence_change[1]}"]
     if faults:
         args += ["--faults", faults]
     if rerequest_s is not None:

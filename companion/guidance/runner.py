@@ -80,6 +80,9 @@ from companion.traffic.intake import TrafficIntake
 from companion.traffic.track_manager import TrackManager
 from companion.traffic.tracking import exercise_kernels
 
+# Re-reading the fence in flight: short steps, one retry, 2 s in all (runner._refresh_airspace).
+FENCE_REFRESH = ProtocolTimeouts(step_s=0.5, item_s=0.25, retries=1, deadline_s=2.0)
+
 log = logging.getLogger(__name__)
 
 
@@ -125,6 +128,8 @@ class Companion:
         self._report_mono: float | None = None
         self._report_lock = threading.Lock()
         self._last_status = -math.inf
+        self._fence_read_s = -math.inf  # vehicle time of the last FENCE read in flight
+        self._fixed_zones: tuple = ()  # zones from parameters and the fence file
 
     @property
     def stats(self) -> Stats:
@@ -245,9 +250,11 @@ class Companion:
                 items = []
             zones += from_fence_items(items, self.frame)
         limits = self._fence_params() if p.read_fence else FenceParams()
-        zones += home_circle(limits)
+        fixed = home_circle(limits)
         if p.fence_file:
-            zones += from_geojson(p.fence_file, self.frame)
+            fixed += from_geojson(p.fence_file, self.frame)
+        self._fixed_zones = fixed  # what a re-read of the FENCE mission does not change
+        zones += fixed
         # The check margin (half the planning one) keeps at least the autopilot's own margin.
         margin = max(p.fence_margin_m, 2.0 * limits.margin_m)
         if zones:
@@ -259,6 +266,34 @@ class Companion:
         airspace = Airspace(tuple(zones), margin, alt_max_rel_m=limits.alt_max_rel_m,
                             alt_source=limits.alt_source)  # fmt: skip
         return replace(airspace, rally_enu_m=tuple(self._rally_points(airspace)))
+
+    def _refresh_airspace(self, obs: Observation) -> None:
+        """Re-read the vehicle's FENCE mission every ``planning.fence_refresh_s`` (vehicle s)
+        while idle (no transfer of ours under way), with short timeouts so that the loop
+        waits at most a few seconds; when it changed, the new zones apply from the next check
+        (the monitor replans a route that no longer keeps to them). pymavlink's dialect here
+        has no MISSION_CURRENT.fence_id to say when it changed, hence the period."""
+        p = self.cfg.planning
+        if not p.read_fence or p.fence_refresh_s is None or self.state.pending is not None:
+            return
+        if obs.t_s - self._fence_read_s < p.fence_refresh_s:
+            return
+        self._fence_read_s = obs.t_s
+        try:
+            items = MissionClient(self.link, FENCE_REFRESH).download(mavlink.MAV_MISSION_TYPE_FENCE)
+            zones = from_fence_items(items, self.frame) + self._fixed_zones
+        except (MissionError, AirspaceError) as exc:
+            log.info("fence re-read failed (%s): trying again in %.0f s", exc, p.fence_refresh_s)
+            return
+        old = self.ctx.airspace
+        if [zone_record(z) for z in zones] == [zone_record(z) for z in old.zones]:
+            return
+        airspace = replace(old, zones=zones)
+        rally = tuple(r for r in old.rally_enu_m if airspace.violation(np.array(r)) is None)
+        self.ctx = replace(self.ctx, airspace=replace(airspace, rally_enu_m=rally))
+        log.warning("the vehicle's fence changed: %d zones now; routes are checked against it",
+                    len(zones))  # fmt: skip
+        self.events.record("fence_changed", zones=[zone_record(z) for z in zones])
 
     def _fence_params(self) -> FenceParams:
         """The flavor's fence parameters (PARAM_REQUEST_READ; one that does not answer is
@@ -474,6 +509,7 @@ class Companion:
                     log.warning("stopping after %.0f s (%s)", limit, self.state.phase.value)
                     break
                 if not results:
+                    self._refresh_airspace(obs)
                     self._idle(obs)
         finally:
             self.events.record("stop", phase=self.state.phase.value, **vars(self.stats))

@@ -103,6 +103,11 @@ def build_parser(prog: str | None) -> argparse.ArgumentParser:
     ap.add_argument(
         "--fence", help="geofence JSON (ENU zones, rally points; sitl_tests/sim/fence.py), enforced"
     )
+    ap.add_argument(
+        "--fence-change",
+        metavar="T:FILE",
+        help="at sim time T (s) the fence becomes FILE's, as if a ground station uploaded it",
+    )
     ap.add_argument("--speedup", type=float, default=1.0, help="sim time per wall time")
     ap.add_argument(
         "--lockstep",
@@ -205,6 +210,10 @@ class Sim:
         rally = load_rally(args.fence) if args.fence else []
         self.server.side[RALLY] = rally_items(rally, self.vehicle.enu_to_lla)
         self.server.on_fence = self._fence_uploaded
+        self.fence_change = None
+        if args.fence_change:
+            at, _, path = args.fence_change.partition(":")
+            self.fence_change = (float(at), path)
         self.breached = False
         rng_hostile = np.random.default_rng(rng.integers(2**63))
         self.flood = None if faults.flood is None else Flood(*faults.flood, rng_hostile)
@@ -301,6 +310,12 @@ class Sim:
         self.vehicle.step(dt)
         if self.vehicle.armed and not self.vehicle.landed:
             self.traffic.took_off(self.t_s)
+        if self.fence_change is not None and self.t_s >= self.fence_change[0]:
+            path = self.fence_change[1]
+            self.fence_change = None
+            self.fence = load_fence(path)
+            self.server.side[FENCE] = fence_items(self.fence, self.vehicle.enu_to_lla)
+            log.info("fence: changed to %s (%d zones)", path, len(self.fence))
         self.steps += 1
         self.t_s = self.vehicle.t_s = self.steps * dt  # no drift from summing dt
         self.time_filter.t_s = self.t_s
