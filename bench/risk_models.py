@@ -97,7 +97,7 @@ def measure(sc: Scenario, samples: int, seeds: int) -> dict:
         ]
         out[model] = {
             "optimum_m": _length(path),
-            "rrt_m": statistics.median(r.cost for r in rrt if r.feasible),
+            "rrt_m": statistics.median([r.cost for r in rrt if r.feasible] or [float("nan")]),
             "p_path": est.p_collision,
             "p_path_ci": est.ci95,
             "p_point": est.p_point_max,

@@ -11,8 +11,9 @@ Two sources, combined:
   ``radius_m`` property (circles); ``properties.kind`` is "exclusion" (default) or "inclusion".
 
 The fence's parameters add what the FENCE mission does not hold (read by PARAM_REQUEST_READ,
-``fence_from_params``): ArduPilot, when FENCE_ENABLE is 1, a maximum altitude FENCE_ALT_MAX
-(FENCE_TYPE bit 1) and a circle of FENCE_RADIUS round home (bit 2), and its FENCE_MARGIN; PX4
+``fence_from_params``): ArduPilot, when FENCE_ENABLE is 1 or FENCE_AUTOENABLE switches it on
+at arming, a maximum altitude FENCE_ALT_MAX (FENCE_TYPE value 1) and a circle of FENCE_RADIUS
+round home (value 2), and its FENCE_MARGIN; PX4
 GF_MAX_VER_DIST (a maximum altitude above home) and GF_MAX_HOR_DIST (a circle round home), each
 when above 0. A route altitude above the maximum (less the check margin) is refused.
 
@@ -86,7 +87,14 @@ class Airspace:
 
 
 FENCE_PARAMS = {
-    "ardupilot": ("FENCE_ENABLE", "FENCE_TYPE", "FENCE_ALT_MAX", "FENCE_RADIUS", "FENCE_MARGIN"),
+    "ardupilot": (
+        "FENCE_ENABLE",
+        "FENCE_AUTOENABLE",
+        "FENCE_TYPE",
+        "FENCE_ALT_MAX",
+        "FENCE_RADIUS",
+        "FENCE_MARGIN",
+    ),
     "px4": ("GF_MAX_VER_DIST", "GF_MAX_HOR_DIST"),
 }
 
@@ -106,7 +114,8 @@ class FenceParams:
 def fence_from_params(flavor: str, values: dict[str, float]) -> FenceParams:
     """The fence parameters' limits from the values read (missing names count as absent)."""
     if flavor == "ardupilot":
-        if values.get("FENCE_ENABLE", 0.0) != 1.0:
+        # On now, or switched on at arming (FENCE_AUTOENABLE): the limits will apply in flight.
+        if values.get("FENCE_ENABLE", 0.0) != 1.0 and values.get("FENCE_AUTOENABLE", 0.0) < 1.0:
             return FenceParams()
         kind = int(values.get("FENCE_TYPE", 0.0))
         alt = values.get("FENCE_ALT_MAX") if kind & 1 else None

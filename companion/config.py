@@ -269,11 +269,14 @@ class PlanningConfig:
     Every uploaded route passes the check at this bound, and the monitor replans when the route
     ahead no longer does."""
     risk_model: str = "ellipse"
-    """The risk domain (planner/chance.py): "ellipse", the paper's chi-square ellipse (Eq. 9),
-    or "halfplane", the tighter linear-chance-constraint domain (radius Phi^-1(1 - alpha)
-    instead of sqrt(F^-1(1 - alpha, 2)) sigmas). Both bound P(loss of separation) per instant
-    by alpha_i, the companion's guarantee; only the ellipse also bounds a whole route past a
-    static obstacle (bench/risk_models.py measures both)."""
+    """The risk domain (planner/chance.py): "ellipse", the paper's chi-square ellipse (Eq. 9,
+    sqrt(F^-1(1 - alpha, 2)) sigmas), or "halfplane", the linear-chance-constraint domain
+    (Phi^-1(1 - alpha) sigmas: 1.64 against 2.45 at 5 %). Both bound P(loss of separation) per
+    instant by alpha_i, the companion's guarantee; only the ellipse also bounds a whole route
+    past a static obstacle (bench/risk_models.py). The encounter suite measures both (README,
+    "Encounters"); the half-plane is not the default because its smaller domains let a
+    hovering intruder's drifting mean (beyond T_c, the capped covariance) "leave" the goal in
+    prediction, so that routes that wait for it are uploaded and then fail their next check."""
     plan_risk_fraction: float = 0.5
     """Routes are planned at this fraction of Delta (larger risk domains), so a fresh route keeps
     a margin and small prediction updates do not make it fail at once (replan hysteresis)."""
@@ -285,7 +288,9 @@ class PlanningConfig:
     at start and plan inside the fence."""
     fence_refresh_s: float | None = 10.0
     """Vehicle seconds between re-reads of the vehicle's FENCE mission in flight (a fence
-    changed by a ground station applies from the next check); None: read once, at start."""
+    changed by a ground station applies from the next check); 0 (or None): read once, at
+    start. A re-read holds the loop up to about 2.5 s when messages are lost (its timeouts,
+    runner.FENCE_REFRESH), about 0.05 s otherwise."""
     fence_margin_m: float = 10.0
     """Routes keep this far (m) from every fence boundary when planned, half of it when
     checked: the autopilot's fence margin (ArduPilot FENCE_MARGIN, 2 m by default) plus the
@@ -558,8 +563,9 @@ def _validate_loop_sections(cfg: CompanionConfig, where: str) -> None:
         positive["planning.work_rate_hz"] = planning.work_rate_hz
     if planning.committed_horizon_s is not None:
         positive["planning.committed_horizon_s"] = planning.committed_horizon_s
-    if planning.fence_refresh_s is not None:
-        positive["planning.fence_refresh_s"] = planning.fence_refresh_s
+    if planning.fence_refresh_s is not None and not planning.fence_refresh_s >= 0:
+        raise ConfigError(f"{where}: planning.fence_refresh_s must be >= 0, got "
+                          f"{planning.fence_refresh_s}")  # fmt: skip
     for i, wait in enumerate(loop.wait_options_s):
         positive[f"loop.wait_options_s[{i}]"] = wait
     for name, value in positive.items():
@@ -581,6 +587,11 @@ def _validate_loop_sections(cfg: CompanionConfig, where: str) -> None:
     for name, (value, allowed) in choices.items():
         if value not in allowed:
             raise ConfigError(f"{where}: {name} must be one of {', '.join(allowed)}, got {value!r}")
+    if planning.risk_model == "halfplane" and planning.risk_delta >= 0.5:
+        raise ConfigError(
+            f"{where}: planning.risk_delta must be below 0.5 with the halfplane risk model, got "
+            f"{planning.risk_delta}"
+        )
     for name, count in (("mission.retries", mission.retries),
                         ("mission.upload_retries", mission.upload_retries)):  # fmt: skip
         if count < 0:

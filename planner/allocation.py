@@ -110,7 +110,8 @@ def iterative_risk_allocation(
 ) -> Allocation | None:
     """IRA (module docstring) from the scenario's own allocation, at most ``rounds`` plans.
 
-    ``solve(scenario)`` returns a path (N, 2) that clears the scenario's risk domains, or None.
+    ``solve(scenario)`` returns a path (N >= 2, 2) that clears the scenario's risk domains, or
+    None (an empty path counts as None).
     Returns None when the first plan finds no path. The total, ``scenario.risk_bound``, is
     never exceeded; an alpha is kept below the model's limit (1, or 1/2 for the half-plane).
     """
@@ -125,7 +126,7 @@ def iterative_risk_allocation(
     current = scenario
     for _ in range(rounds):
         path = solve(current)
-        if path is None:
+        if path is None or len(path) < 2:
             break
         used = used_risk(current, path)
         length = _length(path)

@@ -23,7 +23,8 @@ often the ownship comes within the obstacle's radius r_i of one (ENU metres, pla
   the worst probability at a step-grid time (what the bound promises) next to the whole-path
   ``p``. The max over many grid times of noisy estimates is biased upward by sampling noise.
 * Static obstacles get the same per-instant figure: ``p_step_max`` is the worst, over points of
-  the path at most ``_POINT_SPACING`` x min(radius, smallest sigma) apart, of the fraction of
+  the path at most ``_POINT_SPACING`` x min(radius, smallest sigma) apart (but no more than
+  ``_MAX_POINTS`` points), of the fraction of
   samples within r of that point; ``RiskEstimate.p_point_max`` is the worst such fraction for
   any obstacle (the union at one point, what Eq. 11 bounds per instant), for all-static
   scenarios. This is what the half-plane risk model (``planner.chance``) bounds: it keeps the
@@ -341,7 +342,8 @@ def monte_carlo_risk(
             if isinstance(obs, GaussianObstacle):
                 x = rngs[i].multivariate_normal(obs.mean, obs.cov, size=n, method="cholesky")
                 hit = _static_hits(x, obs.mean, path, float(obs.radius))
-                drawn[i] = x
+                if obs.radius > 0.0:  # a point obstacle is never within 0 of a point
+                    drawn[i] = x
             else:
                 hit, counts = _moving_hits(obs, n, path, times_s, dt_s, rngs[i])
                 step_counts[i] = counts if step_counts[i] is None else step_counts[i] + counts

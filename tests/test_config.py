@@ -68,6 +68,10 @@ max_tracks = 10
         ("[tracking]\nset_aside_prob = 1.5\n", "tracking.set_aside_prob"),
         ("[link.streams_hz]\nADSB_VEHICLE = -2\n", "link.streams_hz.ADSB_VEHICLE"),
         ('[planning]\nrisk_model = "disk"\n', "planning.risk_model must be one of"),
+        (
+            '[planning]\nrisk_model = "halfplane"\nrisk_delta = 0.6\n',
+            "risk_delta must be below 0.5",
+        ),
     ],
 )
 def test_errors_name_the_key(tmp_path, text, words):

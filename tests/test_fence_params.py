@@ -20,6 +20,9 @@ def test_ardupilot_limits_count_only_when_the_fence_is_enabled_and_typed():
     assert polygons_only.alt_max_rel_m is None and home_circle(polygons_only) == ()
     off = fence_from_params("ardupilot", {**values, "FENCE_ENABLE": 0.0})
     assert off.alt_max_rel_m is None and off.home_radius_m is None
+    at_arming = fence_from_params("ardupilot", {**values, "FENCE_ENABLE": 0.0,
+                                                "FENCE_AUTOENABLE": 1.0})  # fmt: skip
+    assert at_arming.alt_max_rel_m == 100.0  # on once armed: kept from the start
 
 
 def test_px4_limits_are_on_when_positive():

@@ -113,10 +113,11 @@ def test_a_goal_under_moving_traffic_is_refused_only_if_it_stays_covered():
 
 
 def test_halfplane_risk_model_from_a_file_shrinks_every_domain():
-    raw = _base()
-    ellipse = scenario_from_dict(raw)
-    raw["risk_model"] = "halfplane"
-    halfplane = scenario_from_dict(raw)
-    assert halfplane.risk_model == "halfplane"
-    assert np.all(halfplane.thresholds < ellipse.thresholds)
-    assert np.allclose(halfplane.alphas, ellipse.alphas)  # same bound, smaller domains
+    # A start 2 sigma from an obstacle (r = 0) at alpha 5 %: inside the chi-square ellipse
+    # (2.45 sigma), outside the half-plane domain (1.64 sigma): refused, then accepted.
+    raw = {"bounds": [[-10, 10], [-10, 10]], "start": [0, 0], "goal": [8, 8], "delta": 0.05,
+           "obstacles": [{"mean": [2.0, 0.0], "cov": [[1.0, 0.0], [0.0, 1.0]]}]}  # fmt: skip
+    with pytest.raises(ScenarioError, match="start: .* inside the risk domain"):
+        scenario_from_dict(raw)
+    sc = scenario_from_dict({**raw, "risk_model": "halfplane"})
+    assert sc.risk_model == "halfplane" and sc.thresholds[0] == pytest.approx(1.6449**2, rel=1e-4)

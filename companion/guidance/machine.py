@@ -101,7 +101,8 @@ AUTOPILOTS = {
 
 @dataclass(frozen=True)
 class Context:
-    """Fixed for a run: configuration, autopilot, frames, goal."""
+    """What the decisions take as given: configuration, autopilot, frames, goal, and the
+    airspace (the runner swaps in a new one when the vehicle's fence changes)."""
 
     cfg: CompanionConfig
     autopilot: Autopilot

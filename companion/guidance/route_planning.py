@@ -60,7 +60,7 @@ class RouteCheck:
 
 
 def thresholds_for(
-    obstacles: list[ConstantVelocityObstacle], delta: float, model: str = "ellipse"
+    obstacles: list[ConstantVelocityObstacle], delta: float, model: str
 ) -> np.ndarray:
     """k_i of each risk domain with alpha_i = Delta / B (Eq. 10): F^-1(1 - alpha_i, 2) (Eq. 9)
     for the ellipse model, Phi^-1(1 - alpha_i)^2 for the half-plane one (planner/chance.py)."""

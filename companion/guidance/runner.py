@@ -79,6 +79,7 @@ from companion.mavlink.verify import mission_differences
 from companion.traffic.intake import TrafficIntake
 from companion.traffic.track_manager import TrackManager
 from companion.traffic.tracking import exercise_kernels
+from planner.zones import Zone
 
 # Re-reading the fence in flight: short steps, one retry, 2 s in all (runner._refresh_airspace).
 FENCE_REFRESH = ProtocolTimeouts(step_s=0.5, item_s=0.25, retries=1, deadline_s=2.0)
@@ -114,6 +115,7 @@ class Companion:
         self.manager = TrackManager(cfg.tracking)
         self.vehicle: Vehicle | None = None
         self.missions: Any = None
+        self.side_missions: MissionClient | None = None
         self.intake: TrafficIntake | None = None
         self.frame: EnuFrame | None = None
         self.ctx: Context | None = None
@@ -128,8 +130,8 @@ class Companion:
         self._report_mono: float | None = None
         self._report_lock = threading.Lock()
         self._last_status = -math.inf
-        self._fence_read_s = -math.inf  # vehicle time of the last FENCE read in flight
-        self._fixed_zones: tuple = ()  # zones from parameters and the fence file
+        self._fence_read_s = -math.inf  # vehicle time of the last FENCE read
+        self._fixed_zones: tuple[Zone, ...] = ()  # zones from parameters and the fence file
 
     @property
     def stats(self) -> Stats:
@@ -160,6 +162,9 @@ class Companion:
             self.missions = MavsdkMissionClient(url, timeouts, target_system=ap.sysid)
         else:
             self.missions = MissionClient(self.link, timeouts)
+        # FENCE and RALLY: pymavlink's client on this link whatever the uploader (MAVSDK's
+        # MissionRaw client here is for the mission only).
+        self.side_missions = MissionClient(self.link, timeouts)
         log.info("autopilot sysid %d compid %d (%s)", ap.sysid, ap.compid, ap.flavor)
         home = self._wait_home(start + timeout)
         lat, lon, alt = home
@@ -181,6 +186,7 @@ class Companion:
         goal_enu = self.frame.to_enu(glat, glon, alt)[:2]
         autopilot = AUTOPILOTS.get(ap.flavor, AUTOPILOTS["ardupilot"])
         airspace = self._airspace()
+        self._fence_read_s = self.clock.now_s()
         why = airspace.violation(goal_enu)
         if why is not None:
             raise AirspaceError(f"goal {list(self.goal_lla)} lies {why}: refusing to plan")
@@ -244,7 +250,7 @@ class Companion:
         zones: list = []
         if p.read_fence:
             try:
-                items = self.missions.download(mavlink.MAV_MISSION_TYPE_FENCE)
+                items = self.side_missions.download(mavlink.MAV_MISSION_TYPE_FENCE)
             except MissionError as exc:
                 log.warning("could not read the vehicle's fence (%s): planning without it", exc)
                 items = []
@@ -272,9 +278,12 @@ class Companion:
         while idle (no transfer of ours under way), with short timeouts so that the loop
         waits at most a few seconds; when it changed, the new zones apply from the next check
         (the monitor replans a route that no longer keeps to them). pymavlink's dialect here
-        has no MISSION_CURRENT.fence_id to say when it changed, hence the period."""
+        has no MISSION_CURRENT.fence_id to say when it changed, hence the period. It runs on
+        the loop's thread so that it never overlaps one of the loop's own transfers (PX4 keeps
+        one transfer at a time for every mission type); with lost messages that holds the loop
+        up to about 2.5 s (FENCE_REFRESH), well inside the committed horizon."""
         p = self.cfg.planning
-        if not p.read_fence or p.fence_refresh_s is None or self.state.pending is not None:
+        if not p.read_fence or not p.fence_refresh_s or self.state.pending is not None:
             return
         if obs.t_s - self._fence_read_s < p.fence_refresh_s:
             return
@@ -311,12 +320,17 @@ class Companion:
         if not self.cfg.planning.read_fence:
             return []
         try:
-            items = self.missions.download(mavlink.MAV_MISSION_TYPE_RALLY)
+            items = self.side_missions.download(mavlink.MAV_MISSION_TYPE_RALLY)
         except MissionError as exc:
             log.warning("could not read the vehicle's rally points (%s)", exc)
             return []
+        try:
+            points = from_rally_items(items, self.frame)
+        except AirspaceError as exc:
+            log.warning("the vehicle's rally points are not used: %s", exc)
+            return []
         kept = []
-        for k, point in enumerate(from_rally_items(items, self.frame)):
+        for k, point in enumerate(points):
             why = airspace.violation(np.array(point))
             if why is None:
                 kept.append(point)

@@ -45,6 +45,11 @@ def _name(msg) -> str:
     return (pid.decode() if isinstance(pid, bytes) else pid).rstrip("\x00")
 
 
+def _from(msg, ap) -> bool:
+    """The message comes from the autopilot (not another component answering the name)."""
+    return msg.get_srcSystem() == ap.sysid and msg.get_srcComponent() == ap.compid
+
+
 def _bytewise(link: MavLink) -> bool:
     return link.autopilot is not None and link.autopilot.autopilot == mavlink.MAV_AUTOPILOT_PX4
 
@@ -70,7 +75,7 @@ def get_param(link: MavLink, name: str, timeout_s: float = 2.0, retries: int = 3
     ap = link.autopilot
     if ap is None:
         raise ParamError("no autopilot on the link yet")
-    with link.queue("PARAM_VALUE", lambda m: _name(m) == name) as replies:
+    with link.queue("PARAM_VALUE", lambda m: _from(m, ap) and _name(m) == name) as replies:
         for _ in range(retries + 1):
             link.send(link.mav.param_request_read_encode(ap.sysid, ap.compid, name.encode(), -1))
             msg = replies.get(timeout_s)
@@ -93,7 +98,7 @@ def set_param(
         raise ParamError("no autopilot on the link yet")
     bytewise = _bytewise(link)
     field = encode_value(value, param_type, bytewise)
-    with link.queue("PARAM_VALUE", lambda m: _name(m) == name) as replies:
+    with link.queue("PARAM_VALUE", lambda m: _from(m, ap) and _name(m) == name) as replies:
         for _ in range(retries + 1):
             link.send(
                 link.mav.param_set_encode(ap.sysid, ap.compid, name.encode(), field, param_type)

@@ -22,11 +22,12 @@ autopilots differ, what each one does:
 
 Fence (mission_type 1) and rally points (2): stored and served like the mission, each in its
 own store (the fence given with ``--fence`` to start with, ``sitl_tests.sim.fence``). Their
-uploads are requested with MISSION_REQUEST_INT and replace the store only when complete, as
-both autopilots keep them; an item that is not a fence item (5000-5004) or a rally point
-(5100) is refused with MAV_MISSION_UNSUPPORTED, and a fence whose polygons do not close with
-MAV_MISSION_ERROR. An uploaded fence is enforced from then on (``on_fence``); a clear or an
-empty upload empties the store.
+uploads are requested as the flavour requests mission items (ArduPilot's MissionItemProtocol
+serves all three types alike) and replace the store only when complete; an item that is not a
+fence item (5000-5004) or a rally point (5100) is refused with MAV_MISSION_UNSUPPORTED, and a
+fence whose polygons do not close with MAV_MISSION_ERROR. An uploaded fence is enforced from
+then on (``on_fence``), whatever the fence parameters say; a clear or an empty upload empties
+the store.
 
 Protocol timers run on the sim clock, as an autopilot's SITL does under speed-up.
 """
@@ -213,7 +214,7 @@ class MissionServer:
             if t_s - up.last_progress_s >= self.flavor.upload_timeout_s:
                 log.info("mission upload: timeout at seq %d/%d", up.expected, up.count)
                 if self.flavor.timeout_ack:
-                    self._ack(up.key, up.sysid, up.compid, OPERATION_CANCELLED)
+                    self._ack(up.key, up.sysid, up.compid, OPERATION_CANCELLED, up.mtype)
                 self._text(self.flavor.timeout_text, 2)
                 self.upload = None
             elif not up.stalled and t_s - up.last_request_s >= self.rerequest_s:
@@ -290,7 +291,8 @@ class MissionServer:
             self._ack(key, sysid, compid, ACCEPTED, mtype)
             return
         self.upload = _Upload(key, sysid, compid, count, buffer=[None] * count,
-                              last_progress_s=self.t_s, mtype=mtype)  # fmt: skip
+                              last_progress_s=self.t_s, use_int=self.flavor.request_int,
+                              mtype=mtype)  # fmt: skip
         log.info("%s upload: MISSION_COUNT %d", "fence" if mtype == FENCE else "rally", count)
         self._request(self.upload, retry=False)
 

@@ -37,6 +37,7 @@ ARDUPILOT_PARAMS = {
     "ADSB_LIST_RADIUS": (2000.0, INT32),
     "MIS_TOTAL": (0.0, INT16),
     "FENCE_ENABLE": (0.0, INT8),  # 1 when started with --fence
+    "FENCE_AUTOENABLE": (0.0, INT8),
     "FENCE_TYPE": (7.0, INT8),  # bits: 1 max altitude, 2 circle round home, 4 polygons
     "FENCE_ACTION": (1.0, INT8),
     "FENCE_ALT_MAX": (100.0, REAL32),

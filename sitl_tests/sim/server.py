@@ -201,7 +201,7 @@ class Sim:
             self.flavor, self.vehicle, self.server, self.streams, self.telemetry, self.send
         )
         self.params = Params(self.vehicle)
-        if args.fence and self.flavor.name == "ardupilot":
+        if (args.fence or args.fence_change) and self.flavor.name == "ardupilot":
             # The file's fence is on, polygons and the fence items' circles only (as the real
             # ArduCopter tests set it: FENCE_TYPE 4).
             self.params.values.update(FENCE_ENABLE=1.0, FENCE_TYPE=4.0)
