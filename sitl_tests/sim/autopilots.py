@@ -66,6 +66,22 @@ def _port_free(port: int, kind: int = socket.SOCK_STREAM) -> bool:
     return True
 
 
+def _listening(port: int) -> bool:
+    """Some socket listens on TCP ``port`` (Linux /proc/net/tcp). Asked without binding the
+    port: a probe that binds it can take it from the autopilot while it starts (seen in CI:
+    ArduCopter's "bind failed on port 5760 - Address already in use")."""
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            fields = line.split()
+            if fields[3] == "0A" and int(fields[1].rsplit(":", 1)[1], 16) == port:
+                return True
+    return False
+
+
 @dataclass
 class Sitl:
     """A running autopilot: its process, and the connection strings of its two links."""
@@ -134,7 +150,7 @@ def start_ardupilot(
         signal.SIGTERM, log_path,
     )  # fmt: skip
     deadline = time.monotonic() + ready_timeout_s
-    while _port_free(base) or _port_free(base + 3):
+    while not (_listening(base) and _listening(base + 3)):
         if proc.poll() is not None or time.monotonic() > deadline:
             sitl.stop()
             raise RuntimeError(f"ArduCopter SITL did not start: {sitl.log_text()[-2000:]}")
