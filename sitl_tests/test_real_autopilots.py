@@ -107,6 +107,12 @@ def test_mission_round_trip_matches_the_tolerated_differences(sitl, flavor):
                 for name in ("param1", "param2", "param3", "param4", "z"):
                     x, y = getattr(a, name), getattr(b, name)
                     assert (np.isnan(x) and np.isnan(y)) or x == pytest.approx(y, abs=1e-4)
+        # Every final action verifies (an RTL sent in a relative frame came back in 0 from
+        # ArduCopter and failed verification: it goes in MAV_FRAME_MISSION now).
+        for final in ("loiter", "rtl"):
+            other = build_mission(path, frame, home, 30.0, 10.0, 3.0, final, flavor, True)
+            assert missions.upload(other.items).ack_seen
+            assert mission_differences(other.items, missions.download(), flavor) == [], final
         missions.set_current(wp)
         missions.clear()
         assert missions.download() == []  # ArduCopter too: its home is not kept at seq 0

@@ -268,7 +268,9 @@ def build_mission(
         current = into[k]
     end = lla[-1]
     if final_action == "rtl":
-        add(frame=FRAME_REL_ALT_INT, command=NAV_RTL)
+        # No position: MAV_FRAME_MISSION. ArduCopter gives any frame back as 0 for it, so a
+        # relative frame sent here failed verification on the real one (measured).
+        add(frame=FRAME_MISSION, command=NAV_RTL)
     else:
         add(
             frame=FRAME_REL_ALT_INT,

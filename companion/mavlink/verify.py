@@ -21,7 +21,7 @@ NAV_TAKEOFF           none                 frame 3 for 6
 NAV_LAND              none                 param4 1.0
 NAV_LOITER_TIME       param1 (s)           param2 0, param3 only its sign (0 -> 1)
 NAV_LOITER_UNLIM      none
-NAV_RETURN_TO_LAUNCH  none
+NAV_RETURN_TO_LAUNCH  none                 frame 0 for 2 (0 for any frame)
 DO_CHANGE_SPEED       param1-3             frame 0 for 2
 NAV_DELAY             param1-4             frame 0 for 2
 other commands        param1-4

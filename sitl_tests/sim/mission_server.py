@@ -548,6 +548,10 @@ class MissionServer:
 
     def _reported_frame(self, item: mi.MissionItem, as_int: bool) -> int:
         if self.flavor.report_non_int_frames:
+            if item.command not in mi.POSITION_COMMANDS:
+                # AP_Mission keeps no frame for a command without a location: GLOBAL (0)
+                # whatever was sent (measured: RTL sent in 6, DO_CHANGE_SPEED in 2, both 0).
+                return mi.FRAME_GLOBAL
             return ARDUPILOT_FRAMES.get(item.frame, item.frame)
         if item.frame == mi.FRAME_MISSION:
             return item.frame
