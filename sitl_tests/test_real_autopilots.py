@@ -112,7 +112,14 @@ def test_mission_round_trip_matches_the_tolerated_differences(sitl, flavor):
         for final in ("loiter", "rtl"):
             other = build_mission(path, frame, home, 30.0, 10.0, 3.0, final, flavor, True)
             assert missions.upload(other.items).ack_seen
-            assert mission_differences(other.items, missions.download(), flavor) == [], final
+            # PX4 stores an upload after its ACK: a download at once once gave the previous
+            # mission back (loiter's final item for rtl's). The companion reads again after
+            # 0.3 s (runner.VERIFY_REREAD_S); so does this test, once.
+            diffs = mission_differences(other.items, missions.download(), flavor)
+            if diffs and flavor == "px4":
+                time.sleep(0.3)
+                diffs = mission_differences(other.items, missions.download(), flavor)
+            assert diffs == [], final
         missions.set_current(wp)
         missions.clear()
         assert missions.download() == []  # ArduCopter too: its home is not kept at seq 0

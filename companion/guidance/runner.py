@@ -84,6 +84,8 @@ from planner.zones import Zone
 # Re-reading the fence in flight: short steps, one retry, 2 s in all (runner._refresh_airspace).
 FENCE_REFRESH = ProtocolTimeouts(step_s=0.5, item_s=0.25, retries=1, deadline_s=2.0)
 
+VERIFY_REREAD_S = 0.3  # before the second download of a mission that did not verify
+
 log = logging.getLogger(__name__)
 
 
@@ -471,6 +473,12 @@ class Companion:
             )
             stored = self.missions.download()
             diffs = mission_differences(mission.items, stored, self.vehicle.flavor)
+            if diffs:
+                # PX4 stores an upload after its ACK: a download at once can still give the
+                # previous mission (seen on the real PX4 1.15). Read once more before failing.
+                self.tb.sleep(VERIFY_REREAD_S)
+                stored = self.missions.download()
+                diffs = mission_differences(mission.items, stored, self.vehicle.flavor)
             if diffs:
                 raise MissionError(
                     "verify", "the vehicle holds a different mission: " + "; ".join(diffs[:6])
