@@ -230,6 +230,15 @@ def _zoned(bounds, start, goal, zones: list[Zone], margin: float, obstacles=()) 
                           zones=zones, zone_margin_m=margin)  # fmt: skip
 
 
+def _converges_from_above(scenario: Scenario, exact: float) -> None:
+    """The optimum at 1024 sides is above ``exact`` by < 1e-4 m and below the one at 256, and
+    its path keeps to the zones."""
+    coarse, fine = (reference_optimum(scenario, sides) for sides in (256, 1024))
+    assert exact - 1e-9 < fine.cost_to_goal < coarse.cost_to_goal
+    assert fine.cost_to_goal - exact < 1e-4
+    _check_zone_path(scenario, fine.path_to_goal, fine.cost_to_goal)
+
+
 def _check_zone_path(scenario: Scenario, path: np.ndarray, cost: float) -> None:
     """Every leg passes the exact zone check, and dense samples (1 mm) keep the margin."""
     assert path_in_zones(zone_arrays(scenario.zones, scenario.zone_margin_m), path) == -1
@@ -334,11 +343,7 @@ def test_u_shape_opening_toward_the_start_is_passed_round_its_hull(half_width):
         _round_corners(p, [(30, 0), (30, 40)], q, m),
         _round_corners(p, [(-30, 0), (-30, 40)], q, m, left=False),
     )
-    costs = [reference_optimum(scenario, sides).cost_to_goal for sides in (256, 1024)]
-    assert exact - 1e-9 < costs[1] < costs[0]
-    assert costs[1] - exact < 1e-4
-    opt = reference_optimum(scenario, 1024)
-    _check_zone_path(scenario, opt.path_to_goal, opt.cost_to_goal)
+    _converges_from_above(scenario, exact)
 
 
 def test_inclusion_area_bends_the_path_round_its_reflex_corner():
@@ -349,11 +354,7 @@ def test_inclusion_area_bends_the_path_round_its_reflex_corner():
     scenario = _zoned([[-10, 110], [-10, 110]], p, q, [Zone("inclusion", polygon=area)], m)
     exact = _round_corners(p, [(40, 40)], q, m, left=False)
     assert exact > math.dist(p, q) + 1.0  # the straight line leaves the area
-    costs = [reference_optimum(scenario, sides).cost_to_goal for sides in (256, 1024)]
-    assert exact - 1e-9 < costs[1] < costs[0]
-    assert costs[1] - exact < 1e-4
-    opt = reference_optimum(scenario, 1024)
-    _check_zone_path(scenario, opt.path_to_goal, opt.cost_to_goal)
+    _converges_from_above(scenario, exact)
 
 
 def test_exclusion_circle_is_tangent_arc_tangent():

@@ -520,6 +520,14 @@ class _Decision:
             np.concatenate([[0.0, t_arr], times]),
         )
 
+    def hover_check(self, point: np.ndarray) -> RouteCheck:
+        """The straight approach from here to ``point`` at cruise speed and a hover of
+        ``loop.hold_check_s`` there, checked (a hold point's or a rally point's)."""
+        t_arr = float(np.hypot(*(point - self.pos))) / self.speed
+        route = np.vstack([self.pos, point, point])
+        times = np.array([0.0, max(t_arr, 1e-3), t_arr + self.cfg.loop.hold_check_s])
+        return self.check(route, times)
+
     def candidate_check(self, cand: Candidate) -> RouteCheck:
         mission = cand.mission
         if cand.kind == "initial":
@@ -1053,15 +1061,12 @@ def rally_point(d: _Decision, current: np.ndarray | None) -> np.ndarray | None:
     cruise speed and a hover of ``loop.hold_check_s`` there pass the check (risk and fence);
     the current hold point first when it is one; None when none passes."""
     pos = d.pos
-    hold_s = d.cfg.loop.hold_check_s
 
     def order(p: np.ndarray) -> tuple[bool, float]:
         return current is None or not np.allclose(p, current), float(np.hypot(*(p - pos)))
 
     for p in sorted((np.array(r, float) for r in d.ctx.airspace.rally_enu_m), key=order):
-        t_arr = float(np.hypot(*(p - pos))) / d.speed
-        route = np.vstack([pos, p, p])
-        if d.check(route, np.array([0.0, max(t_arr, 1e-3), t_arr + hold_s])).free:
+        if d.hover_check(p).free:
             return p
     return None
 
@@ -1072,7 +1077,6 @@ def hold_point(d: _Decision, current: np.ndarray | None) -> tuple[np.ndarray, bo
     hovering here does; else the nearest such point, toward the goal first. When none passes,
     the candidate with the smallest risk bound (returned with False)."""
     pos = d.pos
-    hold_s = d.cfg.loop.hold_check_s
     to_goal = math.atan2(*(d.ctx.goal_enu_m - pos)[::-1])
     candidates = [] if current is None else [current]
     candidates.append(pos.copy())
@@ -1084,8 +1088,7 @@ def hold_point(d: _Decision, current: np.ndarray | None) -> tuple[np.ndarray, bo
             candidates.append(pos + dist * np.array([math.cos(ang), math.sin(ang)]))
     best, best_risk = pos.copy(), math.inf
     for c in candidates:
-        t_arr = float(np.hypot(*(c - pos))) / d.speed
-        check = d.check(np.vstack([pos, c, c]), np.array([0.0, max(t_arr, 1e-3), t_arr + hold_s]))
+        check = d.hover_check(c)
         if check.free:
             return c, True
         if check.risk < best_risk:

@@ -118,6 +118,7 @@ class Companion:
         self.vehicle: Vehicle | None = None
         self.missions: Any = None
         self.side_missions: MissionClient | None = None
+        self._fence_reader: MissionClient | None = None
         self.intake: TrafficIntake | None = None
         self.frame: EnuFrame | None = None
         self.ctx: Context | None = None
@@ -167,6 +168,7 @@ class Companion:
         # FENCE and RALLY: pymavlink's client on this link whatever the uploader (MAVSDK's
         # MissionRaw client here is for the mission only).
         self.side_missions = MissionClient(self.link, timeouts)
+        self._fence_reader = MissionClient(self.link, FENCE_REFRESH)  # the in-flight re-read
         log.info("autopilot sysid %d compid %d (%s)", ap.sysid, ap.compid, ap.flavor)
         home = self._wait_home(start + timeout)
         lat, lon, alt = home
@@ -291,20 +293,21 @@ class Companion:
             return
         self._fence_read_s = obs.t_s
         try:
-            items = MissionClient(self.link, FENCE_REFRESH).download(mavlink.MAV_MISSION_TYPE_FENCE)
+            items = self._fence_reader.download(mavlink.MAV_MISSION_TYPE_FENCE)
             zones = from_fence_items(items, self.frame) + self._fixed_zones
         except (MissionError, AirspaceError) as exc:
             log.info("fence re-read failed (%s): trying again in %.0f s", exc, p.fence_refresh_s)
             return
         old = self.ctx.airspace
-        if [zone_record(z) for z in zones] == [zone_record(z) for z in old.zones]:
+        records = [zone_record(z) for z in zones]
+        if records == [zone_record(z) for z in old.zones]:
             return
         airspace = replace(old, zones=zones)
         rally = tuple(r for r in old.rally_enu_m if airspace.violation(np.array(r)) is None)
         self.ctx = replace(self.ctx, airspace=replace(airspace, rally_enu_m=rally))
         log.warning("the vehicle's fence changed: %d zones now; routes are checked against it",
                     len(zones))  # fmt: skip
-        self.events.record("fence_changed", zones=[zone_record(z) for z in zones])
+        self.events.record("fence_changed", zones=records)
 
     def _fence_params(self) -> FenceParams:
         """The flavor's fence parameters (PARAM_REQUEST_READ; one that does not answer is

@@ -16,16 +16,6 @@ import struct
 
 from companion.mavlink.link import MavLink, mavlink
 
-_INT_TYPES = frozenset(
-    {
-        mavlink.MAV_PARAM_TYPE_UINT8,
-        mavlink.MAV_PARAM_TYPE_INT8,
-        mavlink.MAV_PARAM_TYPE_UINT16,
-        mavlink.MAV_PARAM_TYPE_INT16,
-        mavlink.MAV_PARAM_TYPE_UINT32,
-        mavlink.MAV_PARAM_TYPE_INT32,
-    }
-)
 _FORMATS = {
     mavlink.MAV_PARAM_TYPE_UINT8: "<I",
     mavlink.MAV_PARAM_TYPE_INT8: "<i",
@@ -33,7 +23,8 @@ _FORMATS = {
     mavlink.MAV_PARAM_TYPE_INT16: "<i",
     mavlink.MAV_PARAM_TYPE_UINT32: "<I",
     mavlink.MAV_PARAM_TYPE_INT32: "<i",
-}
+}  # the integer types, and how their bytes read
+_INT_TYPES = frozenset(_FORMATS)
 
 
 class ParamError(RuntimeError):
