@@ -54,21 +54,22 @@ def configured(
     """The defaults with one emitter type's filter q (and prediction model) replaced."""
     cfg = TrackingConfig()
     key = str(emitter)
-    q, sigma, tau = model_of(cfg, emitter) if model is None else model
+    q, *manoeuvre = model_of(cfg, emitter) if model is None else model
     cfg.accel_psd_by_emitter = {**cfg.accel_psd_by_emitter, key: filter_q}
     cfg.predict_accel_psd_by_emitter = {**cfg.predict_accel_psd_by_emitter, key: q}
-    cfg.manoeuvre = {**cfg.manoeuvre, key: Manoeuvre(sigma, tau)}
+    cfg.manoeuvre = {**cfg.manoeuvre, key: Manoeuvre(*manoeuvre)}
     return cfg
 
 
-def model_of(cfg: TrackingConfig, emitter: int) -> tuple[float, float, float]:
-    """(prediction q, manoeuvre sigma, tau) the tracker uses for an emitter type."""
+def model_of(cfg: TrackingConfig, emitter: int) -> tuple:
+    """(prediction q, manoeuvre sigma, tau, hover sigma, full speed) the tracker uses for an
+    emitter type (``Samples.nis``'s arguments)."""
     key = cfg.kind_of("adsb", emitter)
     q = cfg.predict_accel_psd_by_emitter.get(key, cfg.predict_accel_psd_m2ps3)
     if q is None:
         q = cfg.accel_psd_by_emitter.get(key, cfg.accel_psd_m2ps3)
     m = cfg.manoeuvre.get(key, Manoeuvre(0.0, 0.0))
-    return q, m.sigma_mps, m.tau_s
+    return q, m.sigma_mps, m.tau_s, m.hover_sigma_mps, m.full_speed_mps
 
 
 def row(kind: str, label: str, rep: Replay, model: tuple[float, float, float]) -> str:
@@ -78,6 +79,29 @@ def row(kind: str, label: str, rep: Replay, model: tuple[float, float, float]) -
         n, mean, tail = summary(smp.nis(*model)) if smp else (0, float("nan"), float("nan"))
         cells.append(f"{mean:6.2f} {100 * tail:5.1f}%")
     return "  ".join(cells)
+
+
+def slow_rows(kind: str, rep: Replay, model: tuple) -> None:
+    """The predictions made below the model's full speed (speed bound, m/s): their share
+    beyond the 99 % point per horizon with the speed-dependent allowance and with the
+    full one at every speed, and the smallest constant sigma that holds them all."""
+    q, sigma, tau, hover, full = model
+    for label, args in ((f"slow, {hover:g} at rest", model), (f"slow, {sigma:g} always",
+                                                            (q, sigma, tau))):  # fmt: skip
+        cells = [f"{kind:<12} {label:<34} {'':>6}"]
+        for h in HORIZONS:
+            smp = rep.samples.get(h)
+            slow = smp.speed < full
+            nis = smp.nis(*args)[slow]
+            tail = 100 * np.mean(nis > CHI2_2_99) if nis.size else 0.0
+            cells.append(f"n {slow.sum():3d} {tail:5.1f}%")
+        print("  ".join(cells))
+    need = [
+        s for s in SIGMA
+        if all(not np.any(rep.samples[h].nis(q, s, tau)[rep.samples[h].speed < full] > CHI2_2_99)
+               for h in CHECKED)
+    ]  # fmt: skip
+    print(f"{'':<12} the smallest constant sigma with no slow prediction beyond: {min(need):g}")
 
 
 def best_model(rep: Replay) -> tuple[float, float, float] | None:
@@ -130,10 +154,14 @@ def main() -> None:
         n = sum(len(r) for r in recs)
         for label, cfg in (("white q=0.5", white(0.5)), ("defaults", defaults)):
             rep = Replay.merge([replay(r, cfg) for r in recs])
-            q, sigma, tau = model_of(cfg, emitter)
+            model = model_of(cfg, emitter)
             filt = cfg.accel_psd_by_emitter.get(cfg.kind_of("adsb", emitter), cfg.accel_psd_m2ps3)
-            desc = f"{label}: q_f {filt:g}, q {q:g}, OU {sigma:g}/{tau:g}"
-            print(row(kind, desc, rep, (q, sigma, tau)))
+            desc = f"{label}: q_f {filt:g}, q {model[0]:g}, OU {model[1]:g}/{model[2]:g}"
+            if model[3] is not None:
+                desc += f" ({model[3]:g} at rest)"
+            print(row(kind, desc, rep, model))
+            if label == "defaults" and model[3] is not None:
+                slow_rows(kind, rep, model)
         print(f"{'':<12} ({len(recs)} recordings, {n} reports)")
     if args.calibrate:
         for kind, recs in by_kind.items():

@@ -33,7 +33,7 @@ import numpy as np
 from scipy.stats import binomtest
 
 from companion.apps.demo import DemoScenario, run_demo
-from companion.config import CompanionConfig
+from companion.config import CompanionConfig, PlanningConfig
 from planner.chance import RISK_MODELS
 
 GOAL = (0.0, 800.0)
@@ -247,7 +247,7 @@ def main() -> int:
     p.add_argument("--geometry", nargs="*", choices=sorted(GEOMETRIES), default=None)
     p.add_argument("--max-s", type=float, default=400.0, help="sim seconds per flight")
     p.add_argument("--json", help="write every run's figures here")
-    p.add_argument("--risk-model", choices=RISK_MODELS, default="ellipse",
+    p.add_argument("--risk-model", choices=RISK_MODELS, default=PlanningConfig.risk_model,
                    help="planning.risk_model (planner/chance.py)")  # fmt: skip
     args = p.parse_args()
     logging.basicConfig(level=logging.ERROR)
@@ -290,6 +290,16 @@ def main() -> int:
             f"| {name} | {len(ok)}/{len(rs)} | {ratios}"
             f" | {min(r['min_sep_m'] for r in rs) / radius:.2f} | {lo}/{len(rs)} "
             f"({ci.low:.2f}-{ci.high:.2f}) | {np.median([r['no_route_s'] for r in rs]):.1f} |"
+        )
+    ok = [r for rs in runs.values() for r in rs if r["reached"]]
+    closest = min(r["min_sep_m"] for rs in runs.values() for r in rs)
+    if ok:
+        print(
+            f"\nover all flights: reached {len(ok)}/{total}; of those, time / no-traffic median "
+            f"{np.median([r['time_s'] / ref['time_s'] for r in ok]):.2f} (max "
+            f"{max(r['time_s'] / ref['time_s'] for r in ok):.2f}), stretch median "
+            f"{np.median([r['flown_m'] / ref['flown_m'] for r in ok]):.2f}; smallest separation "
+            f"{closest / radius:.2f} x {radius:.0f} m"
         )
     ci = binomtest(losses, total).proportion_ci(0.95, method="exact")
     lost = sum(r["loss_samples"][0] for rs in runs.values() for r in rs)

@@ -10,6 +10,7 @@
    (sitl_tests/mav_client.py) in the same run.
 
     python bench/replan_bench.py [--speedup 5] [--runs 6] [--seed 0] [--uploads 30] [--events FILE]
+                                 [--risk-models halfplane ellipse]
 """
 
 from __future__ import annotations
@@ -26,10 +27,11 @@ from pathlib import Path
 import numpy as np
 
 from companion.apps.demo import DEFAULT_HOME, start_sim
-from companion.config import CompanionConfig
+from companion.config import CompanionConfig, PlanningConfig
 from companion.geodesy import EnuFrame
 from companion.guidance.events import event_json
 from companion.guidance.runner import Companion
+from planner.chance import RISK_MODELS
 
 CRUISE_MPS = 10.0
 TAKEOFF_S = 14.0
@@ -76,7 +78,7 @@ def traffic(n_benign: int = 12, n_conflict: int = 8) -> dict:
 
 
 def replan_latencies(
-    speedup: float, workdir: Path, seed: int, events_file: str | None = None
+    speedup: float, workdir: Path, seed: int, risk_model: str, events_file: str | None = None
 ) -> tuple[list[float], dict]:
     (workdir / "traffic.json").write_text(json.dumps(traffic()))
     home = ",".join(str(x) for x in DEFAULT_HOME)
@@ -102,7 +104,7 @@ def replan_latencies(
             link=replace(cfg.link, connect=f"udpout:127.0.0.1:{port}"),
             tracking=replace(cfg.tracking, predict_accel_psd_m2ps3=PREDICT_Q),
             loop=replace(cfg.loop, fly=True, max_duration_s=600.0 / speedup + 20),
-            planning=replace(cfg.planning, seed=1000 * seed),
+            planning=replace(cfg.planning, seed=1000 * seed, risk_model=risk_model),
         )
         lat, lon, _ = EnuFrame(*DEFAULT_HOME).to_lla(np.array([0.0, 3000.0, 0.0]))
         companion = Companion(cfg, (float(lat), float(lon), 30.0))
@@ -170,6 +172,10 @@ def main() -> int:
     p.add_argument("--seed", type=int, default=0, help="seed of the first run (+1 per run)")
     p.add_argument("--uploads", type=int, default=30)
     p.add_argument("--events", metavar="FILE", help="write the companion's event log here")
+    p.add_argument("--risk-models", nargs="+", choices=RISK_MODELS,
+                   default=[PlanningConfig.risk_model],
+                   help="planning.risk_model; several: each run flown with each, in turn, "
+                        "so the figures are side by side on the same machine load")  # fmt: skip
     args = p.parse_args()
     import logging
 
@@ -182,24 +188,32 @@ def main() -> int:
             f"{statistics.median(ref):.1f} ms, p95 {_p(ref, 95):.1f} ms | ratio "
             f"{statistics.median(ours) / statistics.median(ref):.2f} (target < 100 ms)"
         )
-    lat: list[tuple[float, int]] = []
+    lat: dict[str, list[tuple[float, int]]] = {m: [] for m in args.risk_models}
     for run in range(args.runs):
-        with tempfile.TemporaryDirectory() as tmp:
-            run_lat, info = replan_latencies(args.speedup, Path(tmp), args.seed + run, args.events)
-        lat += run_lat
-        print(f"  run {run}: samples (ms, attempts) {[(round(x), a) for x, a in run_lat]}  {info}")
-    first = [x for x, a in lat if a == 1]
-    every = [x for x, _ in lat]
+        for model in args.risk_models:
+            with tempfile.TemporaryDirectory() as tmp:
+                run_lat, info = replan_latencies(
+                    args.speedup, Path(tmp), args.seed + run, model, args.events
+                )
+            lat[model] += run_lat
+            samples = [(round(x), a) for x, a in run_lat]
+            print(f"  run {run} ({model}): samples (ms, attempts) {samples}  {info}")
     print(
         f"replan latency, report -> MISSION_ACK, 20 intruders, speedup {args.speedup:g}, "
         f"{args.runs} runs, planning budget {CompanionConfig().planning.time_budget_s:g} s "
-        f"(target p95 < 250 ms):\n"
-        f"  a route found at the first attempt: {len(first)} samples, median {_p(first, 50):.0f}"
-        f" ms, p95 {_p(first, 95):.0f} ms, max {max(first, default=float('nan')):.0f} ms\n"
-        f"  every replan (no route at first: the vehicle holds, retries at later ticks):"
-        f" {len(every)} samples, median {_p(every, 50):.0f} ms, p95 {_p(every, 95):.0f} ms,"
-        f" max {max(every, default=float('nan')):.0f} ms"
+        f"(target p95 < 250 ms):"
     )
+    for model, got in lat.items():
+        first = [x for x, a in got if a == 1]
+        every = [x for x, _ in got]
+        print(
+            f"  {model}: a route found at the first attempt: {len(first)} samples, median "
+            f"{_p(first, 50):.0f} ms, p95 {_p(first, 95):.0f} ms, max "
+            f"{max(first, default=float('nan')):.0f} ms\n"
+            f"  {model}: every replan (no route at first: the vehicle holds, retries at later "
+            f"ticks): {len(every)} samples, median {_p(every, 50):.0f} ms, p95 "
+            f"{_p(every, 95):.0f} ms, max {max(every, default=float('nan')):.0f} ms"
+        )
     return 0
 
 

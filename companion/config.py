@@ -170,6 +170,12 @@ class Manoeuvre:
 
     sigma_mps: float = 4.0
     tau_s: float = 10.0
+    hover_sigma_mps: float | None = None
+    """Speed-dependent allowance (None: sigma_mps at every speed): the std at rest, rising
+    linearly with the track's speed bound to sigma_mps at ``full_speed_mps`` (m/s) and above
+    (``companion.traffic.tracking.manoeuvre_sigma_at``). A hovering helicopter does not turn
+    its velocity round as one at 60 m/s does."""
+    full_speed_mps: float = 0.0
 
 
 def _default_manoeuvres() -> dict[str, Manoeuvre]:
@@ -180,7 +186,8 @@ def _default_manoeuvres() -> dict[str, Manoeuvre]:
     # them. 14 and "mavlink" are calibrated on the simulated intruders only.
     return {
         "default": Manoeuvre(20.0, 15.0),
-        "7": Manoeuvre(15.0, 20.0),  # rotorcraft: air-ambulance helicopters
+        # rotorcraft: air-ambulance helicopters; slow ones from their two landings (README)
+        "7": Manoeuvre(15.0, 20.0, hover_sigma_mps=4.0, full_speed_mps=15.0),
         "9": Manoeuvre(20.0, 10.0),  # glider: circling in thermals
         "1": Manoeuvre(20.0, 15.0),  # light: calibration flights (racetracks, turns)
         "14": Manoeuvre(3.0, 10.0),  # UAV
@@ -246,6 +253,12 @@ class TrackingConfig:
     track: it is counted (dropped: gate) and starts, or updates, a competing hypothesis for the
     address. A hypothesis confirmed in turn is an obstacle too (named ``<id>#2``); the one that
     goes on being reported outlives the other."""
+    hover_prob: float = 0.99
+    """A track whose estimated horizontal velocity is inside this probability's ellipse about
+    zero (its velocity covariance; chi-square(2)) is taken to hover beyond the committed
+    horizon: there its predicted mean stops with the capped covariance instead of drifting on
+    with a velocity that is noise (``Track.hovering``). 0: means always drift on. The
+    guarantee's horizon is unchanged (planner/chance.py)."""
     set_aside_prob: float = 1e-4
     """An intruder whose probability of being inside the ownship's altitude band (widened by
     vertical_margin_m) stays below this over the planning horizon is set aside (not an obstacle)."""
@@ -268,15 +281,13 @@ class PlanningConfig:
     """Total risk bound Delta per time step, shared as Delta / B over the B intruders (Eq. 10).
     Every uploaded route passes the check at this bound, and the monitor replans when the route
     ahead no longer does."""
-    risk_model: str = "ellipse"
-    """The risk domain (planner/chance.py): "ellipse", the paper's chi-square ellipse (Eq. 9,
-    sqrt(F^-1(1 - alpha, 2)) sigmas), or "halfplane", the linear-chance-constraint domain
-    (Phi^-1(1 - alpha) sigmas: 1.64 against 2.45 at 5 %). Both bound P(loss of separation) per
+    risk_model: str = "halfplane"
+    """The risk domain (planner/chance.py): "halfplane", the linear-chance-constraint domain
+    (Phi^-1(1 - alpha) sigmas: 1.64 at 5 %), or "ellipse", the paper's chi-square ellipse
+    (Eq. 9, sqrt(F^-1(1 - alpha, 2)) sigmas: 2.45 at 5 %). Both bound P(loss of separation) per
     instant by alpha_i, the companion's guarantee; only the ellipse also bounds a whole route
     past a static obstacle (bench/risk_models.py). The encounter suite measures both (README,
-    "Encounters"); the half-plane is not the default because its smaller domains let a
-    hovering intruder's drifting mean (beyond T_c, the capped covariance) "leave" the goal in
-    prediction, so that routes that wait for it are uploaded and then fail their next check."""
+    "Encounters")."""
     plan_risk_fraction: float = 0.5
     """Routes are planned at this fraction of Delta (larger risk domains), so a fresh route keeps
     a margin and small prediction updates do not make it fail at once (replan hysteresis)."""
@@ -508,6 +519,14 @@ def validate(cfg: CompanionConfig, where: str = "config") -> None:
     for kind, m in tracking.manoeuvre.items():
         non_negative[f"tracking.manoeuvre.{kind}.sigma_mps"] = m.sigma_mps
         non_negative[f"tracking.manoeuvre.{kind}.tau_s"] = m.tau_s
+        non_negative[f"tracking.manoeuvre.{kind}.full_speed_mps"] = m.full_speed_mps
+        if m.hover_sigma_mps is not None:
+            non_negative[f"tracking.manoeuvre.{kind}.hover_sigma_mps"] = m.hover_sigma_mps
+            if not m.full_speed_mps > 0.0:
+                raise ConfigError(
+                    f"{where}: tracking.manoeuvre.{kind}.full_speed_mps must be > 0 with "
+                    f"hover_sigma_mps, got {m.full_speed_mps}"
+                )
     for table in ("accel_psd_by_emitter", "predict_accel_psd_by_emitter"):
         for k, v in getattr(tracking, table).items():
             non_negative[f"tracking.{table}.{k}"] = v
@@ -522,6 +541,10 @@ def validate(cfg: CompanionConfig, where: str = "config") -> None:
     if not 0.0 < tracking.gate_prob < 1.0:
         raise ConfigError(
             f"{where}: tracking.gate_prob must be in (0, 1), got {tracking.gate_prob}"
+        )
+    if not 0.0 <= tracking.hover_prob < 1.0:
+        raise ConfigError(
+            f"{where}: tracking.hover_prob must be in [0, 1), got {tracking.hover_prob}"
         )
     if not 0.0 <= tracking.set_aside_prob < 1.0:
         raise ConfigError(
@@ -652,7 +675,8 @@ def _convert(tp: Any, value: Any, current: Any, where: str, key: str) -> Any:
                 unknown = [f for f in v if f not in base_dict] if isinstance(v, dict) else []
                 if unknown:
                     raise ConfigError(f"{where}: unknown key {key}.{k}.{unknown[0]!r}")
-                merged[str(k)] = _build(val_tp, {**base_dict, **v}, where, f"{key}.{k}")
+                given = {f: x for f, x in base_dict.items() if x is not None}  # no TOML null
+                merged[str(k)] = _build(val_tp, {**given, **v}, where, f"{key}.{k}")
             else:
                 merged[str(k)] = _convert(val_tp, v, None, where, f"{key}.{k}")
         return merged

@@ -40,7 +40,9 @@ checked against obstacles N(mu_i(t), Sigma_i(t)) predicted by the tracker from i
    Delta, with the full predicted covariance (Eq. 11 at each instant, not over the whole path:
    the paper's bound is per time step).
 2. Beyond T_c the route is checked against Sigma_i frozen at its value at t0 + T_c
-   (``ConstantVelocityObstacle.cov_cap_s``). That is a nominal check, not a probability
+   (``ConstantVelocityObstacle.cov_cap_s``), and the mean of an aircraft whose estimated
+   velocity cannot be told from zero stays where it is at t0 + T_c (``mean_stop_s``: a hover's
+   estimated drift is noise). That is a nominal check, not a probability
    bound: it keeps the route clear of where the traffic is going, and it is re-checked with
    fresh reports (every report and every monitor tick) before any of it enters a committed
    horizon.

@@ -112,6 +112,10 @@ class ConstantVelocityObstacle:
     ``cov_cap_s`` (planner time, or None): beyond it the covariance stays at its value there
     (the means go on moving). The companion checks routes with the full covariance over the
     horizon it commits to, and caps it there (planner/chance.py states the guarantee).
+    ``mean_stop_s`` (planner time, or None; at least ``cov_cap_s``): beyond it the mean stays
+    where it is there too, for an aircraft whose estimated velocity cannot be told from zero
+    (a hover: its estimated drift is noise, and a mean that drifts with it beyond T_c would
+    let routes pass behind an aircraft that is not leaving).
     For times before t0_s the state at t0_s is used (no back-prediction). n^T Sigma(t) n is
     convex in t up to the cap and constant after it, which the step bound of ``planner.risk``
     relies on.
@@ -127,6 +131,7 @@ class ConstantVelocityObstacle:
     manoeuvre_sigma_mps: float = 0.0
     manoeuvre_tau_s: float = 0.0
     cov_cap_s: float | None = None
+    mean_stop_s: float | None = None
     _p: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -150,6 +155,15 @@ class ConstantVelocityObstacle:
                 raise ValueError(f"obstacle {self.name!r}: {label} must be finite and >= 0")
         if self.cov_cap_s is not None and not np.isfinite(self.cov_cap_s):
             raise ValueError(f"obstacle {self.name!r}: cov_cap_s must be finite or None")
+        if self.mean_stop_s is not None and not (
+            np.isfinite(self.mean_stop_s)
+            and self.cov_cap_s is not None
+            and self.mean_stop_s >= self.cov_cap_s
+        ):
+            raise ValueError(
+                f"obstacle {self.name!r}: mean_stop_s must be None or finite and at least "
+                f"cov_cap_s ({self.cov_cap_s}), got {self.mean_stop_s}"
+            )
         _check_common(self.name, float(self.radius), self.alpha)
         # Position/velocity blocks of P, kept as 2x2 arrays for the closed-form prediction.
         object.__setattr__(self, "_p", (cov[:2, :2], cov[:2, 2:], cov[2:, 2:]))
@@ -161,8 +175,9 @@ class ConstantVelocityObstacle:
     def predict(self, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Means (T, 2) and covariances (T, 2, 2) of position at planner times ``times_s``."""
         t = np.atleast_1d(np.asarray(times_s, dtype=float))
+        t_mean = t if self.mean_stop_s is None else np.minimum(t, self.mean_stop_s)
+        means = self.state[:2] + np.maximum(t_mean - self.t0_s, 0.0)[:, None] * self.state[2:]
         dt = np.maximum(t - self.t0_s, 0.0)
-        means = self.state[:2] + dt[:, None] * self.state[2:]
         if self.cov_cap_s is not None:
             dt = np.maximum(np.minimum(t, self.cov_cap_s) - self.t0_s, 0.0)
         ppp, ppv, pvv = self._p
@@ -175,7 +190,8 @@ class ConstantVelocityObstacle:
     def shifted(self, shift_s: float) -> ConstantVelocityObstacle:
         """The same obstacle on a planner clock that starts ``shift_s`` s later."""
         cap = None if self.cov_cap_s is None else self.cov_cap_s - shift_s
-        return replace(self, t0_s=self.t0_s - shift_s, cov_cap_s=cap)
+        stop = None if self.mean_stop_s is None else self.mean_stop_s - shift_s
+        return replace(self, t0_s=self.t0_s - shift_s, cov_cap_s=cap, mean_stop_s=stop)
 
 
 Obstacle = GaussianObstacle | ConstantVelocityObstacle

@@ -11,8 +11,9 @@ Moving obstacles: each motion carries arrival times (planner clock, seconds). Ti
 steps of ``dt_s``; for step j = [j dt, (j+1) dt] the part of the motion flown during the step is
 checked against a region that contains the obstacle's risk domain at EVERY instant of the step,
 so nothing slips through between steps:
-  * the mean moves linearly within the step (constant-velocity prediction), so it stays within
-    |m_{j+1} - m_j| / 2 of the step's mid-mean: the radius grows by that much;
+  * the mean moves linearly within the step (constant-velocity prediction; one that stops,
+    ``mean_stop_s``, stops on that segment), so it stays within |m_{j+1} - m_j| / 2 of the
+    step's mid-mean: the radius grows by that much;
   * n^T Sigma(t) n is convex in t for the constant-velocity model (its position covariance is
     P_pp + t (P_pv + P_vp) + t^2 P_vv + q t^3 / 3 I with P_vv >= 0, q >= 0), so on the step it is
     at most max(n^T Sigma_j n, n^T Sigma_{j+1} n); the shape used is Sigma_{j+1} or Sigma_j when one

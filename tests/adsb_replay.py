@@ -27,6 +27,7 @@ from companion.config import IntakeConfig, TrackingConfig
 from companion.mavlink.clock import VehicleClock
 from companion.traffic.intake import TrafficIntake
 from companion.traffic.track_manager import TrackManager
+from companion.traffic.tracking import manoeuvre_sigma_at, speed_bound_mps
 from planner.obstacles import manoeuvre_variance
 from sitl_tests.sim.recording import Recording, load_recording
 from tests.traffic_messages import adsb, global_position
@@ -41,16 +42,28 @@ class Samples:
 
     ``dt`` (n,) s from the track's state to the report; ``err`` (n, 2) report minus predicted
     mean (ENU m); ``base`` (n, 2, 2) the propagated estimate covariance (F P F^T, no process
-    noise); ``r`` (n, 2, 2) the report's covariance."""
+    noise); ``r`` (n, 2, 2) the report's covariance; ``speed`` (n,) the track's speed bound
+    when it predicted (m/s, ``tracking.speed_bound_mps``)."""
 
     dt: np.ndarray
     err: np.ndarray
     base: np.ndarray
     r: np.ndarray
+    speed: np.ndarray
 
-    def nis(self, accel_psd: float, sigma_mps: float, tau_s: float) -> np.ndarray:
-        """NIS of each sample for a prediction model (white q and OU manoeuvre, per axis)."""
-        extra = accel_psd * self.dt**3 / 3.0 + manoeuvre_variance(self.dt, sigma_mps, tau_s)
+    def nis(
+        self,
+        accel_psd: float,
+        sigma_mps: float,
+        tau_s: float,
+        hover_sigma_mps: float | None = None,
+        full_speed_mps: float = 0.0,
+    ) -> np.ndarray:
+        """NIS of each sample for a prediction model (white q and OU manoeuvre, per axis; with
+        ``hover_sigma_mps`` the manoeuvre std depends on the speed, ``config.Manoeuvre``)."""
+        sigma = manoeuvre_sigma_at(sigma_mps, hover_sigma_mps, full_speed_mps, self.speed)
+        unit = manoeuvre_variance(self.dt, 1.0, tau_s) if tau_s > 0.0 else 0.0 * self.dt
+        extra = accel_psd * self.dt**3 / 3.0 + sigma**2 * unit
         cov = self.base + self.r + extra[:, None, None] * np.eye(2)
         return np.einsum("ni,ni->n", self.err, np.linalg.solve(cov, self.err[..., None])[..., 0])
 
@@ -73,7 +86,7 @@ class Replay:
                 outcomes[k] += v
         return Replay(
             {label: Samples(*(np.concatenate([getattr(x, f) for x in parts])
-                              for f in ("dt", "err", "base", "r")))
+                              for f in ("dt", "err", "base", "r", "speed")))
              for label, parts in out.items()},
             dict(outcomes),
         )  # fmt: skip
@@ -175,15 +188,17 @@ def _replay_segment(
             if k > j and abs(t[k] - t[j] - h) <= tol:
                 targets.append((f"{h:g}s", k))
         bare = dataclasses.replace(obs, accel_psd=0.0, manoeuvre_sigma_mps=0.0)
+        speed = speed_bound_mps(obs.state[2:], obs.state_cov[2:, 2:])
         for label, k in targets:
             mean, cov = bare.predict(np.array([t[k] - t[j]]))
-            rows[label].append((t[k] - t[j] - obs.t0_s, pos[k, :2] - mean[0], cov[0]))
+            rows[label].append((t[k] - t[j] - obs.t0_s, pos[k, :2] - mean[0], cov[0], speed))
     samples = {
         label: Samples(
             np.array([x[0] for x in got]),
             np.array([x[1] for x in got]).reshape(-1, 2),
             np.array([x[2] for x in got]).reshape(-1, 2, 2),
             np.broadcast_to(r, (len(got), 2, 2)).copy(),
+            np.array([x[3] for x in got]),
         )
         for label, got in rows.items()
     }

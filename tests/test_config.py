@@ -67,6 +67,11 @@ max_tracks = 10
         ("[intake.adsb_noise.14]\npos_sigma_m = -1.0\n", "intake.adsb_noise.14.pos_sigma_m"),
         ("[tracking]\nset_aside_prob = 1.5\n", "tracking.set_aside_prob"),
         ("[link.streams_hz]\nADSB_VEHICLE = -2\n", "link.streams_hz.ADSB_VEHICLE"),
+        ("[tracking]\nhover_prob = 1.0\n", "tracking.hover_prob must be in"),
+        (
+            "[tracking.manoeuvre.14]\nhover_sigma_mps = 1.0\n",
+            "tracking.manoeuvre.14.full_speed_mps must be > 0 with hover_sigma_mps",
+        ),
         ('[planning]\nrisk_model = "disk"\n', "planning.risk_model must be one of"),
         (
             '[planning]\nrisk_model = "halfplane"\nrisk_delta = 0.6\n',
@@ -77,6 +82,14 @@ max_tracks = 10
 def test_errors_name_the_key(tmp_path, text, words):
     with pytest.raises(ConfigError, match=words.replace(".", r"\.")):
         load_config(write(tmp_path, text))
+
+
+def test_a_partial_manoeuvre_table_keeps_the_speed_dependence_it_does_not_name(tmp_path):
+    cfg = load_config(write(tmp_path, "[tracking.manoeuvre.7]\nsigma_mps = 12.0\n"))
+    heli = cfg.tracking.manoeuvre["7"]
+    assert (heli.sigma_mps, heli.hover_sigma_mps, heli.full_speed_mps) == (12.0, 4.0, 15.0)
+    uav = load_config(write(tmp_path, "[tracking.manoeuvre.14]\ntau_s = 5.0\n"))
+    assert uav.tracking.manoeuvre["14"].hover_sigma_mps is None
 
 
 def test_missing_file_is_named(tmp_path):

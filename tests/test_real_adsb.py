@@ -28,7 +28,7 @@ def _replay_kind(kind: str, cfg: TrackingConfig) -> tuple[Replay, tuple[float, f
     key = cfg.kind_of("adsb", recs[0].emitter_type)
     q = cfg.predict_accel_psd_by_emitter.get(key, cfg.predict_accel_psd_m2ps3)
     m = cfg.manoeuvre.get(key)
-    model = (q, m.sigma_mps, m.tau_s) if m else (q, 0.0, 0.0)
+    model = (q, m.sigma_mps, m.tau_s, m.hover_sigma_mps, m.full_speed_mps) if m else (q, 0, 0)
     return Replay.merge([replay(r, cfg) for r in recs]), model
 
 
@@ -46,6 +46,20 @@ def test_the_default_models_hold_real_traffic_up_to_the_committed_horizon(kind):
         assert tail <= 0.015, "\n".join(lines)
         assert mean <= 2.0, "\n".join(lines)
     assert rep.gated_fraction <= 0.01, "\n".join(lines)
+
+
+def test_slow_helicopters_stay_inside_the_speed_dependent_allowance():
+    """The predictions made below the rotorcraft model's full speed (the two landings): none
+    beyond its 99 % point, and the allowance they get is below the full one."""
+    rep, model = _replay_kind("rotorcraft", TrackingConfig())
+    q, sigma, tau, hover, full = model
+    assert hover is not None and hover < sigma
+    for h in CHECKED:
+        smp = rep.samples[h]
+        slow = smp.speed < full
+        assert slow.sum() >= 10, h
+        assert not np.any(smp.nis(*model)[slow] > CHI2_2_99), h
+        assert np.all(smp.nis(*model)[slow] > smp.nis(q, sigma, tau)[slow]), h
 
 
 def test_the_white_noise_model_does_not():

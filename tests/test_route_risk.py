@@ -42,7 +42,7 @@ def test_the_halfplane_model_passes_a_route_the_ellipse_refuses_with_the_same_de
     # route crosses the chi-square ellipse grown by r (2.45 sigma + 50 m) but not the half-plane
     # domain (1.64 sigma + 50 m), and the Monte Carlo risk at every step stays below Delta.
     obs = _intruder(150.0)
-    cfg = PlanningConfig(risk_delta=0.05)
+    cfg = PlanningConfig(risk_delta=0.05, risk_model="ellipse")
     ellipse = check_route(ROUTE, TIMES, [obs], cfg)
     half = check_route(ROUTE, TIMES, [obs], dataclasses.replace(cfg, risk_model="halfplane"))
     assert not ellipse.free and half.free

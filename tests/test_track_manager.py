@@ -201,6 +201,37 @@ def test_obstacles_are_on_the_planner_clock_with_the_manoeuvre_model_and_the_cap
     np.testing.assert_allclose(m_all[0, 1], [180.0, 0.0])
 
 
+def _reported(mgr, track_id, speed_mps, rng, n=20):
+    """``n`` 1 Hz ADS-B reports of a UAV flying east at ``speed_mps`` (0: hovering), with
+    5 m position and 0.2 m/s velocity noise (the sim's)."""
+    for k in range(n):
+        pos = rng.normal([speed_mps * k, 0.0, 100.0], [5.0, 5.0, 0.0])
+        vel = rng.normal([speed_mps, 0.0, 0.0], [0.2, 0.2, 0.0])
+        mgr.ingest(
+            Measurement(track_id, "adsb", float(k), pos, np.eye(3) * 25.0, vel,
+                        np.eye(3) * 0.04, emitter_type=14)
+        )  # fmt: skip
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_a_hovering_aircraft_stays_put_beyond_the_cap_and_a_slow_one_does_not(seed):
+    rng = np.random.default_rng(seed)
+    mgr = TrackManager()
+    _reported(mgr, "icao:000001", 0.0, rng)
+    _reported(mgr, "icao:000002", 2.0, rng)  # the overtaking geometry's slow intruder
+    hover, slow = mgr.obstacles(plan_t0_s=19.0, horizon_s=120.0, cov_cap_s=15.0)[0]
+    assert (hover.mean_stop_s, slow.mean_stop_s) == (15.0, None)
+    means = hover.predict(np.array([15.0, 120.0]))[0]
+    np.testing.assert_allclose(means[1], means[0])
+    assert slow.predict(np.array([120.0]))[0][0, 0] == pytest.approx(2.0 * 139.0, rel=0.1)
+    # Without the rule the same reports give a mean that drifts on with the velocity noise.
+    off = TrackManager(TrackingConfig(hover_prob=0.0))
+    _reported(off, "icao:000001", 0.0, np.random.default_rng(seed))
+    (drifting,), _ = off.obstacles(plan_t0_s=19.0, horizon_s=120.0, cov_cap_s=15.0)
+    far = drifting.predict(np.array([15.0, 120.0]))[0]
+    assert drifting.mean_stop_s is None and np.linalg.norm(far[1] - far[0]) > 1.0
+
+
 def test_reset_drops_everything():
     mgr = TrackManager()
     flying(mgr, "icao:000001", 1.0, 3)

@@ -45,6 +45,7 @@ from companion.traffic.tracking import (
     Track,
     cv_process_noise,
     cv_transition,
+    manoeuvre_sigma_at,
     predict_horizontal_batch,
 )
 
@@ -190,6 +191,32 @@ def test_predict_leaves_state_unchanged_and_grows_uncertainty():
     np.testing.assert_allclose(p1.pos_enu_m, x[:3] + 5.0 * x[3:])
     before = track.predict(5.0)  # no back-prediction
     np.testing.assert_array_equal(before.pos_enu_m, x[:3])
+
+
+def test_the_manoeuvre_allowance_rises_with_the_speed_bound_to_its_full_value():
+    np.testing.assert_allclose(
+        manoeuvre_sigma_at(15.0, 4.0, 15.0, [0.0, 7.5, 15.0, 60.0]), [4.0, 9.5, 15.0, 15.0]
+    )
+    np.testing.assert_allclose(manoeuvre_sigma_at(15.0, None, 0.0, [0.0, 60.0]), [15.0, 15.0])
+
+    def heli(speed_mps, with_velocity=True):
+        first = Measurement(
+            "heli", "adsb", 0.0, np.array([0.0, 0.0, 100.0]), np.eye(3) * 25.0,
+            np.array([speed_mps, 0.0, 0.0]) if with_velocity else None,
+            np.eye(3) * 0.25 if with_velocity else None,
+        )  # fmt: skip
+        return Track(first, 2.0, 0.1, manoeuvre_sigma_mps=15.0, manoeuvre_tau_s=20.0,
+                     manoeuvre_hover_sigma_mps=4.0, manoeuvre_full_speed_mps=15.0)  # fmt: skip
+
+    # Hovering, measured to 0.5 m/s: the speed bound is 1 m/s, so 4 + 11 / 15.
+    assert heli(0.0).manoeuvre_sigma() == pytest.approx(4.0 + 11.0 / 15.0)
+    assert heli(40.0).manoeuvre_sigma() == 15.0
+    # No velocity measured yet (40 m/s sigma): not known to be slow, the full allowance.
+    assert heli(0.0, with_velocity=False).manoeuvre_sigma() == 15.0
+    hover, fast = heli(0.0), heli(40.0)
+    assert hover.to_obstacle(0.0).manoeuvre_sigma_mps == hover.manoeuvre_sigma()
+    # The gate asks the same model: a hovering helicopter's 15 s prediction is tighter.
+    assert hover.horizontal_prediction(15.0)[1][0, 0] < fast.horizontal_prediction(15.0)[1][0, 0]
 
 
 def test_out_of_order_and_duplicate_time_reports_are_not_applied():

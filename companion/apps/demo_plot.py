@@ -30,6 +30,7 @@ def _obstacle(rec: dict) -> ConstantVelocityObstacle:
         rec.get("accel_psd", 0.0), rec.get("radius", 0.0), name=rec["name"],
         manoeuvre_sigma_mps=rec.get("manoeuvre_sigma_mps", 0.0),
         manoeuvre_tau_s=rec.get("manoeuvre_tau_s", 0.0), cov_cap_s=rec.get("cov_cap_s"),
+        mean_stop_s=rec.get("mean_stop_s"),
     )  # fmt: skip
 
 

@@ -49,6 +49,7 @@ def obstacle_records(obstacles: list) -> list[dict]:
             "manoeuvre_sigma_mps": o.manoeuvre_sigma_mps,
             "manoeuvre_tau_s": o.manoeuvre_tau_s,
             "cov_cap_s": o.cov_cap_s,
+            "mean_stop_s": o.mean_stop_s,
             "radius": o.radius,
         }
         for o in obstacles

@@ -114,6 +114,8 @@ class TrackManager:
         self._n_tentative = 0
         self._singles: OrderedDict[str, None] = OrderedDict()  # tentative, one report, by age
         self._gate_d2 = float(chi2.isf(1.0 - self.config.gate_prob, 2))
+        hover = self.config.hover_prob
+        self._hover_nis = float(chi2.isf(1.0 - hover, 2)) if hover > 0.0 else 0.0
         self._lock = threading.RLock()
         self.counters = ManagerCounters()
 
@@ -201,6 +203,8 @@ class TrackManager:
             predict_accel_psd_m2ps3=q_pred,
             manoeuvre_sigma_mps=manoeuvre.sigma_mps if manoeuvre else 0.0,
             manoeuvre_tau_s=manoeuvre.tau_s if manoeuvre else 0.0,
+            manoeuvre_hover_sigma_mps=manoeuvre.hover_sigma_mps if manoeuvre else None,
+            manoeuvre_full_speed_mps=manoeuvre.full_speed_mps if manoeuvre else 0.0,
             track_id=track_id,
         )
         self._tracks[track_id] = track
@@ -389,7 +393,9 @@ class TrackManager:
                 ):
                     set_aside.append(tr.track_id)
                 else:
-                    kept.append(tr.to_obstacle(plan_t0_s, radius_m, alpha, cov_cap_s))
+                    kept.append(
+                        tr.to_obstacle(plan_t0_s, radius_m, alpha, cov_cap_s, self._hover_nis)
+                    )
             return kept, set_aside
 
     def picture(

@@ -98,6 +98,28 @@ def _small_inv(a: np.ndarray) -> np.ndarray:
     return np.linalg.inv(a)
 
 
+def speed_bound_mps(vel_mps: np.ndarray, vel_cov_m2ps2: np.ndarray) -> float:
+    """A horizontal speed (m/s) the aircraft is unlikely to be above now: the estimated speed
+    plus two sigma along the velocity covariance's major axis. A track with no velocity
+    measured yet (40 m/s sigma) is fast by this bound, whatever its estimate. The 2x2 major
+    eigenvalue in closed form: it runs for every report of such a track (the gate)."""
+    a, b, c = vel_cov_m2ps2[0, 0], vel_cov_m2ps2[0, 1], vel_cov_m2ps2[1, 1]
+    major = 0.5 * (a + c) + math.hypot(0.5 * (a - c), b)
+    return float(math.hypot(vel_mps[0], vel_mps[1]) + 2.0 * math.sqrt(max(major, 0.0)))
+
+
+def manoeuvre_sigma_at(
+    sigma_mps: float, hover_sigma_mps: float | None, full_speed_mps: float, speed_mps
+) -> np.ndarray:
+    """The manoeuvre std (m/s) at a speed bound (``config.Manoeuvre``): ``sigma_mps``, or with
+    ``hover_sigma_mps`` a linear rise from it at rest to ``sigma_mps`` at ``full_speed_mps``
+    and above; ``speed_mps`` a number or an array (the calibration's samples)."""
+    speed = np.asarray(speed_mps, dtype=float)
+    if hover_sigma_mps is None:
+        return np.full_like(speed, sigma_mps)
+    return hover_sigma_mps + (sigma_mps - hover_sigma_mps) * np.minimum(speed / full_speed_mps, 1.0)
+
+
 @dataclass(frozen=True)
 class TrackPrediction:
     """A track's predicted state at vehicle time ``t_s`` (ENU metres, m/s)."""
@@ -125,6 +147,8 @@ class Track:
         predict_accel_psd_m2ps3: float | None = None,
         manoeuvre_sigma_mps: float = 0.0,
         manoeuvre_tau_s: float = 0.0,
+        manoeuvre_hover_sigma_mps: float | None = None,
+        manoeuvre_full_speed_mps: float = 0.0,
         track_id: str | None = None,
     ) -> None:
         self.track_id = track_id or first.track_id
@@ -138,6 +162,8 @@ class Track:
         )
         self.manoeuvre_sigma_mps = float(manoeuvre_sigma_mps)
         self.manoeuvre_tau_s = float(manoeuvre_tau_s)
+        self.manoeuvre_hover_sigma_mps = manoeuvre_hover_sigma_mps
+        self.manoeuvre_full_speed_mps = float(manoeuvre_full_speed_mps)
         self._q_filter = process_noise_blocks(self.accel_psd_m2ps3, self.vert_accel_psd_m2ps3)
         self._q_predict = process_noise_blocks(
             self.predict_accel_psd_m2ps3, self.vert_accel_psd_m2ps3
@@ -208,6 +234,21 @@ class Track:
         run of reports starts again after a gap longer than ``max_gap_s``."""
         self.run_length = self.run_length + 1 if gap_s <= max_gap_s else 1
 
+    def manoeuvre_sigma(self) -> float:
+        """The manoeuvre std (m/s) of predictions made now: at the track's speed bound
+        (``speed_bound_mps``, ``manoeuvre_sigma_at``)."""
+        if self.manoeuvre_hover_sigma_mps is None:
+            return self.manoeuvre_sigma_mps
+        speed = speed_bound_mps(self.kf.x[3:5], self.kf.P[3:5, 3:5])
+        return float(
+            manoeuvre_sigma_at(
+                self.manoeuvre_sigma_mps,
+                self.manoeuvre_hover_sigma_mps,
+                self.manoeuvre_full_speed_mps,
+                speed,
+            )
+        )
+
     def horizontal_prediction(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Horizontal position mean (2,) and covariance (2, 2) at vehicle time ``t_s`` with the
         prediction model planning uses (the white q of predictions and the manoeuvre model, as
@@ -215,12 +256,11 @@ class Track:
         dt = max(t_s - self.t_s, 0.0)
         x, p = self.kf.x, self.kf.P
         q = self.predict_accel_psd_m2ps3 * dt**3 / 3.0
-        if self.manoeuvre_sigma_mps > 0.0 and self.manoeuvre_tau_s > 0.0:
+        sigma = self.manoeuvre_sigma()
+        if sigma > 0.0 and self.manoeuvre_tau_s > 0.0:
             u = dt / self.manoeuvre_tau_s
             q += (
-                2.0
-                * (self.manoeuvre_sigma_mps * self.manoeuvre_tau_s) ** 2
-                * (u - 1.0 + math.exp(-u))
+                2.0 * (sigma * self.manoeuvre_tau_s) ** 2 * (u - 1.0 + math.exp(-u))
             )  # planner.obstacles.manoeuvre_variance, for one dt
         s11 = p[0, 0] + 2 * dt * p[0, 3] + dt * dt * p[3, 3] + q
         s22 = p[1, 1] + 2 * dt * p[1, 4] + dt * dt * p[4, 4] + q
@@ -257,15 +297,32 @@ class Track:
             state_cov=p,
         )
 
+    def hovering(self, hover_nis: float) -> bool:
+        """True when the estimated horizontal velocity cannot be told from zero: its squared
+        Mahalanobis distance from 0 under the velocity covariance is at most ``hover_nis``
+        (e.g. the chi-square(2) 99 % point, 9.21; 0: never)."""
+        if not hover_nis > 0.0:
+            return False
+        v = self.kf.x[3:5]
+        p = self.kf.P[3:5, 3:5]
+        det = p[0, 0] * p[1, 1] - p[0, 1] ** 2
+        if not det > 0.0:
+            return False
+        d2 = (p[1, 1] * v[0] ** 2 - 2 * p[0, 1] * v[0] * v[1] + p[0, 0] * v[1] ** 2) / det
+        return bool(d2 <= hover_nis)
+
     def to_obstacle(
         self,
         plan_t0_s: float,
         radius_m: float = 0.0,
         alpha: float | None = None,
         cov_cap_s: float | None = None,
+        hover_nis: float = 0.0,
     ) -> ConstantVelocityObstacle:
         """The planner's moving Gaussian obstacle; planner time 0 is vehicle time ``plan_t0_s``;
-        its covariance stops growing at planner time ``cov_cap_s`` (None: never)."""
+        its covariance stops growing at planner time ``cov_cap_s`` (None: never), and so does
+        its mean when the track is ``hovering(hover_nis)``."""
+        stop = cov_cap_s if cov_cap_s is not None and self.hovering(hover_nis) else None
         return ConstantVelocityObstacle(
             state=self.kf.x[HORIZONTAL],
             state_cov=self.kf.P[np.ix_(HORIZONTAL, HORIZONTAL)],
@@ -274,9 +331,10 @@ class Track:
             radius=radius_m,
             alpha=alpha,
             name=self.track_id,
-            manoeuvre_sigma_mps=self.manoeuvre_sigma_mps,
+            manoeuvre_sigma_mps=self.manoeuvre_sigma(),
             manoeuvre_tau_s=self.manoeuvre_tau_s,
             cov_cap_s=cov_cap_s,
+            mean_stop_s=stop,
         )
 
 
