@@ -91,6 +91,8 @@ def slow_rows(kind: str, rep: Replay, model: tuple) -> None:
         cells = [f"{kind:<12} {label:<34} {'':>6}"]
         for h in HORIZONS:
             smp = rep.samples.get(h)
+            if smp is None:
+                continue
             slow = smp.speed < full
             nis = smp.nis(*args)[slow]
             tail = 100 * np.mean(nis > CHI2_2_99) if nis.size else 0.0
@@ -101,7 +103,8 @@ def slow_rows(kind: str, rep: Replay, model: tuple) -> None:
         if all(not np.any(rep.samples[h].nis(q, s, tau)[rep.samples[h].speed < full] > CHI2_2_99)
                for h in CHECKED)
     ]  # fmt: skip
-    print(f"{'':<12} the smallest constant sigma with no slow prediction beyond: {min(need):g}")
+    held = f"{min(need):g}" if need else f"none up to {max(SIGMA):g}"
+    print(f"{'':<12} the smallest constant sigma with no slow prediction beyond: {held}")
 
 
 def best_model(rep: Replay) -> tuple[float, float, float] | None:

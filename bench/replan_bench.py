@@ -171,7 +171,8 @@ def main() -> int:
     p.add_argument("--runs", type=int, default=6)
     p.add_argument("--seed", type=int, default=0, help="seed of the first run (+1 per run)")
     p.add_argument("--uploads", type=int, default=30)
-    p.add_argument("--events", metavar="FILE", help="write the companion's event log here")
+    p.add_argument("--events", metavar="FILE",
+                   help="the last run's event log (FILE.<model> with several)")  # fmt: skip
     p.add_argument("--risk-models", nargs="+", choices=RISK_MODELS,
                    default=[PlanningConfig.risk_model],
                    help="planning.risk_model; several: each run flown with each, in turn, "
@@ -192,8 +193,11 @@ def main() -> int:
     for run in range(args.runs):
         for model in args.risk_models:
             with tempfile.TemporaryDirectory() as tmp:
+                events = args.events
+                if events and len(args.risk_models) > 1:
+                    events = f"{events}.{model}"
                 run_lat, info = replan_latencies(
-                    args.speedup, Path(tmp), args.seed + run, model, args.events
+                    args.speedup, Path(tmp), args.seed + run, model, events
                 )
             lat[model] += run_lat
             samples = [(round(x), a) for x, a in run_lat]

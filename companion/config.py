@@ -171,10 +171,12 @@ class Manoeuvre:
     sigma_mps: float = 4.0
     tau_s: float = 10.0
     hover_sigma_mps: float | None = None
-    """Speed-dependent allowance (None: sigma_mps at every speed): the std at rest, rising
-    linearly with the track's speed bound to sigma_mps at ``full_speed_mps`` (m/s) and above
+    """Speed-dependent allowance (None: sigma_mps at every speed; in TOML, which has no null,
+    set it equal to sigma_mps): the std at rest, rising linearly with the track's speed bound
+    to sigma_mps at ``full_speed_mps`` (m/s) and above
     (``companion.traffic.tracking.manoeuvre_sigma_at``). A hovering helicopter does not turn
-    its velocity round as one at 60 m/s does."""
+    its velocity round as one at 60 m/s does. A track with no velocity measured is fast by the
+    bound only while ``init_speed_sigma_mps`` is at least full_speed_mps / 2."""
     full_speed_mps: float = 0.0
 
 
@@ -255,10 +257,16 @@ class TrackingConfig:
     goes on being reported outlives the other."""
     hover_prob: float = 0.99
     """A track whose estimated horizontal velocity is inside this probability's ellipse about
-    zero (its velocity covariance; chi-square(2)) is taken to hover beyond the committed
-    horizon: there its predicted mean stops with the capped covariance instead of drifting on
-    with a velocity that is noise (``Track.hovering``). 0: means always drift on. The
-    guarantee's horizon is unchanged (planner/chance.py)."""
+    zero (its velocity covariance; chi-square(2)) and whose speed bound is at most
+    ``hover_speed_mps`` is taken to hover beyond the committed horizon: there its predicted
+    mean stops with the capped covariance instead of drifting on with a velocity that is noise
+    (``Track.hovering``). 0: means always drift on; without a committed horizon
+    (``planning.committed_horizon_s``) nothing is capped and nothing stops. The guarantee's
+    horizon is unchanged (planner/chance.py)."""
+    hover_speed_mps: float = 3.0
+    """The speed bound (m/s, ``tracking.speed_bound_mps``: estimate plus two sigma) below which
+    a track may be taken to hover: one whose velocity is not known yet (position-only reports)
+    is "indistinguishable from zero" without being slow."""
     set_aside_prob: float = 1e-4
     """An intruder whose probability of being inside the ownship's altitude band (widened by
     vertical_margin_m) stays below this over the planning horizon is set aside (not an obstacle)."""
@@ -516,12 +524,19 @@ def validate(cfg: CompanionConfig, where: str = "config") -> None:
     }
     if tracking.predict_accel_psd_m2ps3 is not None:
         non_negative["tracking.predict_accel_psd_m2ps3"] = tracking.predict_accel_psd_m2ps3
+    non_negative["tracking.hover_speed_mps"] = tracking.hover_speed_mps
     for kind, m in tracking.manoeuvre.items():
         non_negative[f"tracking.manoeuvre.{kind}.sigma_mps"] = m.sigma_mps
         non_negative[f"tracking.manoeuvre.{kind}.tau_s"] = m.tau_s
         non_negative[f"tracking.manoeuvre.{kind}.full_speed_mps"] = m.full_speed_mps
         if m.hover_sigma_mps is not None:
             non_negative[f"tracking.manoeuvre.{kind}.hover_sigma_mps"] = m.hover_sigma_mps
+            if m.hover_sigma_mps > m.sigma_mps:
+                raise ConfigError(
+                    f"{where}: tracking.manoeuvre.{kind}.hover_sigma_mps ({m.hover_sigma_mps}) "
+                    f"must be at most sigma_mps ({m.sigma_mps}); equal turns the speed "
+                    "dependence off"
+                )
             if not m.full_speed_mps > 0.0:
                 raise ConfigError(
                     f"{where}: tracking.manoeuvre.{kind}.full_speed_mps must be > 0 with "

@@ -69,6 +69,10 @@ max_tracks = 10
         ("[link.streams_hz]\nADSB_VEHICLE = -2\n", "link.streams_hz.ADSB_VEHICLE"),
         ("[tracking]\nhover_prob = 1.0\n", "tracking.hover_prob must be in"),
         (
+            "[tracking.manoeuvre.7]\nsigma_mps = 3.0\n",
+            "must be at most sigma_mps",
+        ),
+        (
             "[tracking.manoeuvre.14]\nhover_sigma_mps = 1.0\n",
             "tracking.manoeuvre.14.full_speed_mps must be > 0 with hover_sigma_mps",
         ),

@@ -201,15 +201,15 @@ def test_obstacles_are_on_the_planner_clock_with_the_manoeuvre_model_and_the_cap
     np.testing.assert_allclose(m_all[0, 1], [180.0, 0.0])
 
 
-def _reported(mgr, track_id, speed_mps, rng, n=20):
+def _reported(mgr, track_id, speed_mps, rng, n=20, with_velocity=True):
     """``n`` 1 Hz ADS-B reports of a UAV flying east at ``speed_mps`` (0: hovering), with
-    5 m position and 0.2 m/s velocity noise (the sim's)."""
+    5 m position and 0.2 m/s velocity noise (the sim's), or without velocity."""
     for k in range(n):
         pos = rng.normal([speed_mps * k, 0.0, 100.0], [5.0, 5.0, 0.0])
-        vel = rng.normal([speed_mps, 0.0, 0.0], [0.2, 0.2, 0.0])
+        vel = rng.normal([speed_mps, 0.0, 0.0], [0.2, 0.2, 0.0]) if with_velocity else None
         mgr.ingest(
             Measurement(track_id, "adsb", float(k), pos, np.eye(3) * 25.0, vel,
-                        np.eye(3) * 0.04, emitter_type=14)
+                        np.eye(3) * 0.04 if with_velocity else None, emitter_type=14)
         )  # fmt: skip
 
 
@@ -219,7 +219,10 @@ def test_a_hovering_aircraft_stays_put_beyond_the_cap_and_a_slow_one_does_not(se
     mgr = TrackManager()
     _reported(mgr, "icao:000001", 0.0, rng)
     _reported(mgr, "icao:000002", 2.0, rng)  # the overtaking geometry's slow intruder
-    hover, slow = mgr.obstacles(plan_t0_s=19.0, horizon_s=120.0, cov_cap_s=15.0)[0]
+    # Position only, 3 reports: its velocity is not known, so not known to be slow either.
+    _reported(mgr, "icao:000003", 5.0, rng, n=3, with_velocity=False)
+    hover, slow, unknown = mgr.obstacles(plan_t0_s=19.0, horizon_s=120.0, cov_cap_s=15.0)[0]
+    assert unknown.mean_stop_s is None
     assert (hover.mean_stop_s, slow.mean_stop_s) == (15.0, None)
     means = hover.predict(np.array([15.0, 120.0]))[0]
     np.testing.assert_allclose(means[1], means[0])

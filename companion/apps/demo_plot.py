@@ -7,9 +7,9 @@ Drawn from the truth file (ground truth, ENU metres around home) and the compani
 * every route the companion uploaded (dashed), the replan points;
 * for each intruder, the instant of closest approach: both positions, the distance, the
   protected radius, and the intruder's risk domain at that instant as the companion predicted
-  it when it planned the route it flew (the chi-square ellipse of the plan's obstacle, grown by
-  the protected radius): the route bends to stay outside that shape, not around the intruder's
-  true position;
+  it when it planned the route it flew (the plan's risk domain, chi-square ellipse or
+  half-plane's, grown by the protected radius): the route bends to stay outside that shape,
+  not around the intruder's true position;
 * home and the goal.
 """
 

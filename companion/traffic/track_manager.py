@@ -394,7 +394,14 @@ class TrackManager:
                     set_aside.append(tr.track_id)
                 else:
                     kept.append(
-                        tr.to_obstacle(plan_t0_s, radius_m, alpha, cov_cap_s, self._hover_nis)
+                        tr.to_obstacle(
+                            plan_t0_s,
+                            radius_m,
+                            alpha,
+                            cov_cap_s,
+                            self._hover_nis,
+                            self.config.hover_speed_mps,
+                        )  # fmt: skip
                     )
             return kept, set_aside
 

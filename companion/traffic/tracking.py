@@ -297,14 +297,16 @@ class Track:
             state_cov=p,
         )
 
-    def hovering(self, hover_nis: float) -> bool:
-        """True when the estimated horizontal velocity cannot be told from zero: its squared
-        Mahalanobis distance from 0 under the velocity covariance is at most ``hover_nis``
-        (e.g. the chi-square(2) 99 % point, 9.21; 0: never)."""
-        if not hover_nis > 0.0:
-            return False
+    def hovering(self, hover_nis: float, max_speed_mps: float) -> bool:
+        """True when the estimated horizontal velocity cannot be told from zero (its squared
+        Mahalanobis distance from 0 under the velocity covariance is at most ``hover_nis``,
+        e.g. the chi-square(2) 99 % point, 9.21; 0: never) and the track is known to be slow
+        (``speed_bound_mps`` at most ``max_speed_mps``: a velocity not measured yet is not a
+        hover)."""
         v = self.kf.x[3:5]
         p = self.kf.P[3:5, 3:5]
+        if not hover_nis > 0.0 or speed_bound_mps(v, p) > max_speed_mps:
+            return False
         det = p[0, 0] * p[1, 1] - p[0, 1] ** 2
         if not det > 0.0:
             return False
@@ -318,11 +320,13 @@ class Track:
         alpha: float | None = None,
         cov_cap_s: float | None = None,
         hover_nis: float = 0.0,
+        hover_speed_mps: float = 0.0,
     ) -> ConstantVelocityObstacle:
         """The planner's moving Gaussian obstacle; planner time 0 is vehicle time ``plan_t0_s``;
         its covariance stops growing at planner time ``cov_cap_s`` (None: never), and so does
-        its mean when the track is ``hovering(hover_nis)``."""
-        stop = cov_cap_s if cov_cap_s is not None and self.hovering(hover_nis) else None
+        its mean when the track is ``hovering(hover_nis, hover_speed_mps)``."""
+        hover = cov_cap_s is not None and self.hovering(hover_nis, hover_speed_mps)
+        stop = cov_cap_s if hover else None
         return ConstantVelocityObstacle(
             state=self.kf.x[HORIZONTAL],
             state_cov=self.kf.P[np.ix_(HORIZONTAL, HORIZONTAL)],
