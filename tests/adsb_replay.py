@@ -62,7 +62,7 @@ class Samples:
         """NIS of each sample for a prediction model (white q and OU manoeuvre, per axis; with
         ``hover_sigma_mps`` the manoeuvre std depends on the speed, ``config.Manoeuvre``)."""
         sigma = manoeuvre_sigma_at(sigma_mps, hover_sigma_mps, full_speed_mps, self.speed)
-        unit = manoeuvre_variance(self.dt, 1.0, tau_s) if tau_s > 0.0 else 0.0 * self.dt
+        unit = manoeuvre_variance(self.dt, 1.0, tau_s)  # zeros for tau_s = 0
         extra = accel_psd * self.dt**3 / 3.0 + sigma**2 * unit
         cov = self.base + self.r + extra[:, None, None] * np.eye(2)
         return np.einsum("ni,ni->n", self.err, np.linalg.solve(cov, self.err[..., None])[..., 0])

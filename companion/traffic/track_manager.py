@@ -401,7 +401,7 @@ class TrackManager:
                             cov_cap_s,
                             self._hover_nis,
                             self.config.hover_speed_mps,
-                        )  # fmt: skip
+                        )
                     )
             return kept, set_aside
 

@@ -98,6 +98,15 @@ def _small_inv(a: np.ndarray) -> np.ndarray:
     return np.linalg.inv(a)
 
 
+def _mahalanobis2(dx: float, dy: float, cov: np.ndarray) -> float:
+    """[dx, dy] cov^-1 [dx, dy]^T for a 2x2 covariance, in closed form (it runs for every
+    report); inf for a singular one."""
+    det = cov[0, 0] * cov[1, 1] - cov[0, 1] ** 2
+    if not det > 0.0:
+        return math.inf
+    return float((cov[1, 1] * dx * dx - 2 * cov[0, 1] * dx * dy + cov[0, 0] * dy * dy) / det)
+
+
 def speed_bound_mps(vel_mps: np.ndarray, vel_cov_m2ps2: np.ndarray) -> float:
     """A horizontal speed (m/s) the aircraft is unlikely to be above now: the estimated speed
     plus two sigma along the velocity covariance's major axis. A track with no velocity
@@ -275,9 +284,7 @@ class Track:
         which is what that model is calibrated for on real traffic (README)."""
         mean, cov = self.horizontal_prediction(meas.t_s)
         cov = cov + meas.pos_cov_m2[:2, :2]
-        de, dn = meas.pos_enu_m[0] - mean[0], meas.pos_enu_m[1] - mean[1]
-        det = cov[0, 0] * cov[1, 1] - cov[0, 1] ** 2
-        return (cov[1, 1] * de * de - 2 * cov[0, 1] * de * dn + cov[0, 0] * dn * dn) / det
+        return _mahalanobis2(meas.pos_enu_m[0] - mean[0], meas.pos_enu_m[1] - mean[1], cov)
 
     def predict(self, t_s: float) -> TrackPrediction:
         """Mean and covariance at vehicle time ``t_s`` without changing the track (no
@@ -307,11 +314,7 @@ class Track:
         p = self.kf.P[3:5, 3:5]
         if not hover_nis > 0.0 or speed_bound_mps(v, p) > max_speed_mps:
             return False
-        det = p[0, 0] * p[1, 1] - p[0, 1] ** 2
-        if not det > 0.0:
-            return False
-        d2 = (p[1, 1] * v[0] ** 2 - 2 * p[0, 1] * v[0] * v[1] + p[0, 0] * v[1] ** 2) / det
-        return bool(d2 <= hover_nis)
+        return _mahalanobis2(v[0], v[1], p) <= hover_nis
 
     def to_obstacle(
         self,
