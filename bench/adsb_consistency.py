@@ -1,21 +1,30 @@
-"""Motion models on real ADS-B: consistency of the tracker's predictions per kind of aircraft.
+"""Motion models on real ADS-B: consistency of the tracker's predictions per kind of aircraft,
+fitted and held out.
 
-    python bench/adsb_consistency.py [--calibrate]
+    python bench/adsb_consistency.py [--kind KIND ...] [--white]
 
 Replays tests/data/adsb/ (real recordings from the ``traffic`` package's samples: air-ambulance
-helicopters, gliders that circle, calibration flights that turn, airliners with noisy and
-spoofed positions) through the intake and tracker (tests/adsb_replay.py) and prints, per kind
-and prediction model, the share of real reports the gate rejects and the NIS of predictions at
-the next report, 10 s and 30 s ahead: its mean (2 when consistent) and the share beyond the
-chi-square(2) 99 % point (1 % when consistent; the planner's risk ellipses need the tail).
+helicopters, gliders, calibration and survey flights, a patrol aircraft of unknown kind,
+airliners with noisy and spoofed positions) through the intake and tracker
+(tests/adsb_replay.py) and prints, per kind (grouped by emitter type) and prediction model, the
+share of real reports rejected (used by no track of their address: "rej%") and the share outside
+their track's gate ("gate%": rejected, or taken only because the track's own reports explained
+them, so the prediction did not hold them), and the NIS of predictions at the next report,
+10 s, 15 s and 30 s ahead: its mean (2 when consistent) and the share beyond the chi-square(2)
+99 % point (1 % when consistent; the planner's risk domains need the tail).
 
-Models: "white q=0.5" is constant velocity with white-noise acceleration q = 0.5 m^2/s^3 in the
-filter and the predictions (the model before the bounded-growth one); "defaults" is what
-``TrackingConfig()`` ships (filter q and prediction model per emitter type).
+Rows per kind:
 
-``--calibrate`` searches, per kind, the filter q (gate rejections of real reports at most
-0.3 %) and then the prediction model (white q, manoeuvre sigma and tau) with the smallest
-predicted variance at 10 s and 30 s whose tail is at most 1 % at every horizon.
+* "shipped": what ``TrackingConfig()`` ships, scored on every recording of the kind;
+* "fitted": the calibration (``best_model``: the prediction model with every tail at most 1 %
+  up to the committed horizon and the smallest predicted variance at 10 s and 15 s) fitted on
+  every recording of the kind and scored on the same ones (in-sample);
+* "held out": leave-one-recording-out: for each recording, the calibration fitted on the kind's
+  other recordings and scored on that one, pooled (the figure to expect on aircraft the model
+  never saw). A fold whose training recordings admit no model within the grid is reported.
+
+``--white`` adds the white-noise model (q = 0.5 m^2/s^3 in filter and predictions) that the
+tracker used before the bounded-growth model.
 """
 
 from __future__ import annotations
@@ -30,16 +39,22 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # tests/ is not installed
 
 from companion.config import Manoeuvre, TrackingConfig  # noqa: E402
+from companion.traffic.tracking import manoeuvre_sigma_at  # noqa: E402
 from planner.obstacles import manoeuvre_variance  # noqa: E402
-from tests.adsb_replay import CHI2_2_99, Replay, recordings, replay, summary  # noqa: E402
+from tests.adsb_replay import CHI2_2_99, Replay, Samples, recordings, replay, summary  # noqa: E402
 
 HORIZONS = ("next", "10s", "15s", "30s")
 CHECKED = ("next", "10s", "15s")  # up to the committed horizon (planning.committed_horizon_s)
-FILTER_Q = (0.5, 2.0, 10.0, 50.0)
-CALIBRATION_ROUNDS = 3
-PRED_Q = (0.0, 0.05, 0.2, 0.5, 1.0, 2.0)
+PRED_Q = (0.0, 0.5, 1.0, 2.0)
 SIGMA = (2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
-TAU = (5.0, 10.0, 15.0, 20.0, 30.0, 60.0)
+TAU = (5.0, 10.0, 15.0, 20.0, 30.0)
+# The allowance bounded by kinematics (config.Manoeuvre): REST_SIGMA at rest for every kind (a
+# target at rest hovers or is on the ground, whatever its label: extrapolated, no recording
+# holds one), rising with the speed bound to sigma at full speed (None: sigma at any speed).
+REST_SIGMA = 4.0
+FULL_SPEED = (None, 30.0, 60.0, 90.0, 120.0)
+KIND_NAMES = {7: "rotorcraft", 9: "glider", 1: "light", 3: "airliner", 0: "patrol",
+              -1: "any"}  # fmt: skip
 
 
 def white(q: float) -> TrackingConfig:
@@ -48,14 +63,11 @@ def white(q: float) -> TrackingConfig:
                           accel_psd_by_emitter={}, predict_accel_psd_by_emitter={})  # fmt: skip
 
 
-def configured(
-    emitter: int, filter_q: float, model: tuple[float, float, float] | None = None
-) -> TrackingConfig:
-    """The defaults with one emitter type's filter q (and prediction model) replaced."""
+def configured(emitter: int, model: tuple) -> TrackingConfig:
+    """The defaults with one kind's prediction model (q, sigma, tau[, hover, full]) replaced."""
     cfg = TrackingConfig()
-    key = str(emitter)
-    q, *manoeuvre = model_of(cfg, emitter) if model is None else model
-    cfg.accel_psd_by_emitter = {**cfg.accel_psd_by_emitter, key: filter_q}
+    key = cfg.kind_of("adsb", emitter)
+    q, *manoeuvre = model
     cfg.predict_accel_psd_by_emitter = {**cfg.predict_accel_psd_by_emitter, key: q}
     cfg.manoeuvre = {**cfg.manoeuvre, key: Manoeuvre(*manoeuvre)}
     return cfg
@@ -72,103 +84,130 @@ def model_of(cfg: TrackingConfig, emitter: int) -> tuple:
     return q, m.sigma_mps, m.tau_s, m.hover_sigma_mps, m.full_speed_mps
 
 
-def row(kind: str, label: str, rep: Replay, model: tuple[float, float, float]) -> str:
-    cells = [f"{kind:<12} {label:<34} {100 * rep.gated_fraction:6.2f}"]
+def as_emitter(group: int) -> int | None:
+    """The emitter type the recordings of a group are reported with: their own, or none (0)
+    for the pooled "any" group, whose model is the one for an unknown category."""
+    return 0 if group < 0 else None
+
+
+def describe(model: tuple | None) -> str:
+    if model is None:
+        return "none in the grid"
+    q, sigma, tau, *rest = model
+    text = f"q {q:g}, OU {sigma:g}/{tau:g}"
+    if rest and rest[0] is not None:
+        text += f" ({rest[0]:g} at rest, full at {rest[1]:g})"
+    return text
+
+
+def cells(rep: Replay, model: tuple | None) -> list[str]:
+    out = [f"{100 * rep.rejected_fraction:6.2f} {100 * rep.gated_fraction:6.2f}"]
     for h in HORIZONS:
         smp = rep.samples.get(h)
-        n, mean, tail = summary(smp.nis(*model)) if smp else (0, float("nan"), float("nan"))
-        cells.append(f"{mean:6.2f} {100 * tail:5.1f}%")
-    return "  ".join(cells)
-
-
-def slow_rows(kind: str, rep: Replay, model: tuple) -> None:
-    """The predictions made below the model's full speed (speed bound, m/s): their share
-    beyond the 99 % point per horizon with the speed-dependent allowance and with the
-    full one at every speed, and the smallest constant sigma that holds them all."""
-    q, sigma, tau, hover, full = model
-    for label, args in ((f"slow, {hover:g} at rest", model), (f"slow, {sigma:g} always",
-                                                            (q, sigma, tau))):  # fmt: skip
-        cells = [f"{kind:<12} {label:<34} {'':>6}"]
-        for h in HORIZONS:
-            smp = rep.samples.get(h)
-            if smp is None:
-                continue
-            slow = smp.speed < full
-            nis = smp.nis(*args)[slow]
-            tail = 100 * np.mean(nis > CHI2_2_99) if nis.size else 0.0
-            cells.append(f"n {slow.sum():3d} {tail:5.1f}%")
-        print("  ".join(cells))
-    need = [
-        s for s in SIGMA
-        if all(not np.any(rep.samples[h].nis(q, s, tau)[rep.samples[h].speed < full] > CHI2_2_99)
-               for h in CHECKED)
-    ]  # fmt: skip
-    held = f"{min(need):g}" if need else f"none up to {max(SIGMA):g}"
-    print(f"{'':<12} the smallest constant sigma with no slow prediction beyond: {held}")
-
-
-def best_model(rep: Replay) -> tuple[float, float, float] | None:
-    """The prediction model with every tail <= 1 % up to the committed horizon and the
-    smallest mean predicted variance at 10 s and 15 s, or None."""
-    best = None
-    for q, sigma, tau in itertools.product(PRED_Q, SIGMA, TAU):
-        if any(np.mean(rep.samples[h].nis(q, sigma, tau) > CHI2_2_99) > 0.01 for h in CHECKED):
+        if smp is None or model is None:
+            out.append(f"{'-':>6} {'-':>6}")
             continue
-        size = sum(float(np.mean(q * rep.samples[h].dt**3 / 3
-                                 + manoeuvre_variance(rep.samples[h].dt, sigma, tau)))
-                   for h in ("10s", "15s"))  # fmt: skip
+        n, mean, tail = summary(smp.nis(*model))
+        out.append(f"{mean:6.2f} {100 * tail:5.1f}%")
+    return out
+
+
+def best_model(samples: dict[str, Samples]) -> tuple | None:
+    """The prediction model (q, sigma, tau, rest sigma, full speed) with every tail <= 1 % up
+    to the committed horizon and the smallest mean predicted variance at 10 s and 15 s, or
+    None."""
+    best = None
+    for q, sigma, tau, full in itertools.product(PRED_Q, SIGMA, TAU, FULL_SPEED):
+        if full is not None and sigma <= REST_SIGMA:
+            continue
+        model = (q, sigma, tau) if full is None else (q, sigma, tau, REST_SIGMA, full)
+        if any(np.mean(samples[h].nis(*model) > CHI2_2_99) > 0.01 for h in CHECKED):
+            continue
+        size = 0.0
+        for h in ("10s", "15s"):
+            smp = samples[h]
+            allowance = manoeuvre_sigma_at(sigma, model[3] if full else None, full or 0.0,
+                                           smp.speed)  # fmt: skip
+            size += float(
+                np.mean(q * smp.dt**3 / 3 + allowance**2 * manoeuvre_variance(smp.dt, 1.0, tau))
+            )
         if best is None or size < best[0]:
-            best = (size, (q, sigma, tau))
+            best = (size, model)
     return None if best is None else best[1]
 
 
-def calibrate(kind: str, recs, emitter: int) -> None:
-    """Per filter q: the best model, then again on the tracks that model gates (the gate uses
-    the prediction model, so the samples depend on it), and the result replayed once more."""
-    print(f"\ncalibrating {kind} (emitter type {emitter}): per filter q, the smallest model")
-    for fq in FILTER_Q:
-        model = None
-        for _ in range(CALIBRATION_ROUNDS):
-            rep = Replay.merge([replay(r, configured(emitter, fq, model)) for r in recs])
-            found = best_model(rep)
-            if found is None or found == model:
-                break
-            model = found
-        if model is None:
-            print(f"  filter q {fq:5g}: no model with every tail <= 1 %")
+def held_out(recs: list, emitter: int, base: dict[str, Replay]) -> list[tuple]:
+    """Leave one recording out: per recording, the model fitted on the others (from their
+    replays under the shipped filter, ``base``), and the recording replayed with it: (name,
+    model or None, replay) per fold."""
+    folds = []
+    for rec in recs:
+        train = Replay.merge([base[r.name] for r in recs if r is not rec])
+        model = best_model(train.samples)
+        test = base[rec.name]
+        if model is not None:
+            test = replay(rec, configured(emitter, model), emitter=as_emitter(emitter))
+        folds.append((rec.name, model, test))
+    return folds
+
+
+def held_out_cells(folds) -> list[str]:
+    reports = max(sum(t.reports for _, _, t in folds), 1)
+    gated = sum(t.gated_fraction * t.reports for _, _, t in folds)
+    rejected = sum(t.rejected_fraction * t.reports for _, _, t in folds)
+    out = [f"{100 * rejected / reports:6.2f} {100 * gated / reports:6.2f}"]
+    for h in HORIZONS:
+        nis = [t.samples[h].nis(*m) for _, m, t in folds if m is not None and h in t.samples]
+        if not nis:
+            out.append(f"{'-':>6} {'-':>6}")
             continue
-        final = Replay.merge([replay(r, configured(emitter, fq, model)) for r in recs])
-        print(row(kind, f"q_f {fq:g}, q {model[0]:g}, OU {model[1]:g}/{model[2]:g}", final,
-                  model))  # fmt: skip
+        n, mean, tail = summary(np.concatenate(nis))
+        out.append(f"{mean:6.2f} {100 * tail:5.1f}%")
+    return out
+
+
+def line(kind: str, label: str, cols: list[str]) -> str:
+    return "  ".join([f"{kind:<12} {label:<40}", *cols])
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--calibrate", action="store_true")
+    ap.add_argument("--kind", nargs="*", choices=sorted(KIND_NAMES.values()), default=None)
+    ap.add_argument("--white", action="store_true", help="also score the old white-noise model")
     args = ap.parse_args()
-    by_kind: dict[str, list] = {}
+    by_kind: dict[int, list] = {}
     for rec in recordings():
-        by_kind.setdefault(rec.kind, []).append(rec)
+        by_kind.setdefault(rec.emitter_type, []).append(rec)
+    # Unknown categories get the model of any aircraft: fitted on every recording.
+    by_kind[-1] = [r for recs in by_kind.values() for r in recs]
     defaults = TrackingConfig()
-    print(f"{'kind':<12} {'model':<34} {'gated%':>6}  " + "  ".join(
-        f"{h + ' NIS':>6} {'>99%':>6}" for h in HORIZONS))  # fmt: skip
-    for kind, recs in by_kind.items():
-        emitter = recs[0].emitter_type
+    print(line("kind", "model", [f"{'rej%':>6} {'gate%':>6}"] + [f"{h + ' NIS':>6} {'>99%':>6}"
+                                                                 for h in HORIZONS]))  # fmt: skip
+    for emitter, recs in sorted(by_kind.items(), key=lambda kv: len(kv[1])):
+        kind = KIND_NAMES.get(emitter, f"type {emitter}")
+        if args.kind and kind not in args.kind:
+            continue
+        base = {r.name: replay(r, defaults, emitter=as_emitter(emitter)) for r in recs}
+        every = Replay.merge(list(base.values()))
+        if args.white:
+            rep = Replay.merge([replay(r, white(0.5), emitter=as_emitter(emitter)) for r in recs])
+            print(line(kind, "white q=0.5", cells(rep, (0.5, 0.0, 0.0))))
+        shipped = model_of(defaults, emitter)
+        print(line(kind, f"shipped: {describe(shipped)}", cells(every, shipped)))
+        fitted = best_model(every.samples)
+        if fitted is not None:
+            refit = Replay.merge([replay(r, configured(emitter, fitted),
+                                         emitter=as_emitter(emitter)) for r in recs])  # fmt: skip
+            print(line(kind, f"fitted: {describe(fitted)}", cells(refit, fitted)))
+        else:
+            print(line(kind, "fitted: no model in the grid holds 1 %", []))
+        if len(recs) > 1:
+            folds = held_out(recs, emitter, base)
+            print(line(kind, f"held out ({len(folds)} folds)", held_out_cells(folds)))
+            for name, model, _ in folds:
+                print(f"{'':<12}   without {name}: {describe(model)}")
         n = sum(len(r) for r in recs)
-        for label, cfg in (("white q=0.5", white(0.5)), ("defaults", defaults)):
-            rep = Replay.merge([replay(r, cfg) for r in recs])
-            model = model_of(cfg, emitter)
-            filt = cfg.accel_psd_by_emitter.get(cfg.kind_of("adsb", emitter), cfg.accel_psd_m2ps3)
-            desc = f"{label}: q_f {filt:g}, q {model[0]:g}, OU {model[1]:g}/{model[2]:g}"
-            if model[3] is not None:
-                desc += f" ({model[3]:g} at rest)"
-            print(row(kind, desc, rep, model))
-            if label == "defaults" and model[3] is not None:
-                slow_rows(kind, rep, model)
         print(f"{'':<12} ({len(recs)} recordings, {n} reports)")
-    if args.calibrate:
-        for kind, recs in by_kind.items():
-            calibrate(kind, recs, recs[0].emitter_type)
 
 
 if __name__ == "__main__":

@@ -208,6 +208,20 @@ def loss_samples(truth: list[dict], radius_m: float) -> tuple[int, int]:
     return lost, n
 
 
+def closest_times(truth: list[dict]) -> dict[str, float]:
+    """Per intruder, the sim time of its closest horizontal approach while armed."""
+    best: dict[str, tuple[float, float]] = {}
+    for r in truth:
+        if not r["ownship"].get("armed"):
+            continue
+        own = np.asarray(r["ownship"]["enu_m"][:2])
+        for tid, intr in r["intruders"].items():
+            d = float(np.hypot(*(np.asarray(intr["enu_m"][:2]) - own)))
+            if d < best.get(tid, (np.inf, 0.0))[0]:
+                best[tid] = (d, r["t_sim_s"])
+    return {tid: t for tid, (_, t) in best.items()}
+
+
 def time_to_goal_s(truth: list[dict], events: list[dict], cfg: CompanionConfig) -> float | None:
     """Sim seconds from the companion's first plan (ready to go: a wait on the ground counts)
     to the vehicle within reach of the goal; None if it never got there."""
@@ -219,14 +233,17 @@ def time_to_goal_s(truth: list[dict], events: list[dict], cfg: CompanionConfig) 
     return None
 
 
-def fly(traffic: dict | None, seed: int, cfg: CompanionConfig, max_s: float) -> dict:
+def fly(
+    traffic: dict | None, seed: int, cfg: CompanionConfig, max_s: float,
+    sim_params: tuple[str, ...] = (),
+) -> dict:  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
         wd = Path(tmp)
         path = None
         if traffic is not None:
             path = wd / "traffic.json"
             path.write_text(json.dumps(traffic))
-        sc = DemoScenario(str(path) if path else None, GOAL, "ardupilot")
+        sc = DemoScenario(str(path) if path else None, GOAL, "ardupilot", sim_params=sim_params)
         summary, truth, events, _ = run_demo(sc, 20.0, seed, cfg, wd, max_s=max_s)
     seps = summary["min_separation_m"].values()
     return {
@@ -238,6 +255,17 @@ def fly(traffic: dict | None, seed: int, cfg: CompanionConfig, max_s: float) -> 
         "no_route_s": no_route_s(events),
         "replans": summary["replans"],
         "loss_samples": loss_samples(truth, cfg.planning.protected_radius_m),
+        "min_sep_by_id_m": summary["min_separation_m"],
+        "confirmed": {
+            e["track"]: {"t_s": e["t_vehicle_s"], "after_s": e["after_s"], "reports": e["reports"]}
+            for e in reversed(events)
+            if e["event"] == "track_confirmed"
+        },  # the first confirmation of each track
+        "closest_t_s": closest_times(truth),
+        "takeoff_s": next(
+            (r["t_sim_s"] - r["traffic_t_s"] for r in truth if r.get("traffic_t_s") is not None),
+            None,
+        ),  # fmt: skip
     }
 
 

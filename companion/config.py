@@ -156,6 +156,14 @@ class IntakeConfig:
     """Noise of GLOBAL_POSITION_INT from other MAVLink vehicles (it has no accuracy fields)."""
     utm_min_sigma_m: float = 1.0
     """Floor on UTM_GLOBAL_POSITION h_acc/v_acc; a zero (unknown) accuracy uses mavlink_noise."""
+    adsb_time_sigma_s: float = 1.0
+    """Std (s) of an ADS-B report's time as its position's time. A receiver stamps reports when
+    it hears them, but a ground network or UTM service resends state vectors whose row time is
+    not the position's (1-2 s off, README "Tracking traffic"); the tracker moves the position
+    along the velocity by this much (``Measurement.time_sigma_s``)."""
+    utm_time_sigma_s: float = 0.1
+    """The same for UTM_GLOBAL_POSITION with its own time (TIME_VALID); without it, the ADS-B
+    value."""
 
     def noise_for_emitter(self, emitter_type: int) -> EmitterNoise:
         """The configured ADS-B noise for an emitter type, or the default."""
@@ -233,15 +241,39 @@ class TrackingConfig:
     unknown_alt_sigma_m: float = 10000.0
     """Altitude sigma of a track none of whose reports carried an altitude."""
     delete_after_s: float = 20.0
-    """A track with no update for this long (vehicle seconds) is deleted."""
+    """A track with no update for this long (vehicle seconds) is deleted, or for
+    ``coast_intervals`` of its report intervals when that is longer."""
+    coast_intervals: float = 4.0
+    """A confirmed track coasts (its prediction spreading) this many of its own report
+    intervals (EWMA of the gaps) before it is deleted, at least ``delete_after_s``: a 0.1 Hz
+    feed's aircraft for 40 s."""
     confirm_reports: int = 3
-    """A new address starts a tentative track, confirmed by this many consistent (gated)
-    reports in a row, none more than ``confirm_gap_s`` after the one before; only confirmed
-    tracks are planning obstacles. 3 confirm a 1 Hz ADS-B aircraft 2 s after its first report,
-    a 2 Hz one after 1 s."""
-    confirm_gap_s: float = 12.0
+    """A new address starts a tentative track, confirmed by this many consistent reports in a
+    row (each passes the track's gate or is explained by its own last reports:
+    companion/traffic/kinematics.py), none more than ``confirm_gap_s`` after the one before;
+    only confirmed tracks are planning obstacles. 3 confirm a 1 Hz ADS-B aircraft 2 s after its
+    first report, a 0.1 Hz feed's after 20 s."""
+    confirm_reports_corroborated: int = 2
+    """Reports that confirm when the last two carry velocities that agree with their
+    displacement (two independent measurements of one motion): 1 s at 1 Hz, 10 s at 0.1 Hz."""
+    confirm_gap_s: float = 40.0
     """Vehicle seconds. A tentative track silent this long is deleted; a longer gap starts its
-    run of reports again. 12 s lets a source that reports every 5-10 s be confirmed."""
+    run of reports again. 40 s lets a source that reports every 10 s lose two reports, and a
+    ground network's glider (gaps of 20-35 s in the recordings) be confirmed."""
+    plausible_speed_mps: float = 350.0
+    """The fastest motion a report sequence may imply (m/s): a report beyond it from an
+    address's last is not that aircraft (kinematics.reachable)."""
+    plausible_accel_mps2: float = 20.0
+    """The largest acceleration (m/s^2, about 2 g: a steep turn) an aircraft may show between
+    three reports (kinematics.plausible); also the white acceleration of the position-only
+    pass that makes a track's estimate again after a gate failure its reports explain."""
+    velocity_check_prob: float = 0.999
+    """A report pair whose displacement disagrees with their reported velocities beyond this
+    chi-square(2) probability (or a window of three beyond chi-square(6)'s) makes the address's
+    velocity field distrusted: its velocities are not applied until three pairs agree."""
+    reconfirm_s: float = 120.0
+    """A deleted confirmed track that reports again within this (vehicle s), from where it
+    could have got to, is confirmed at once."""
     max_tracks: int = 256
     """Bound on confirmed tracks. When full, a newly confirmed track replaces the farthest
     confirmed one from the ownship if it is nearer, else it stays tentative."""
@@ -500,7 +532,10 @@ def validate(cfg: CompanionConfig, where: str = "config") -> None:
         "tracking.max_tracks": tracking.max_tracks,
         "tracking.max_tentative": tracking.max_tentative,
         "tracking.confirm_reports": tracking.confirm_reports,
+        "tracking.confirm_reports_corroborated": tracking.confirm_reports_corroborated,
         "tracking.confirm_gap_s": tracking.confirm_gap_s,
+        "tracking.plausible_speed_mps": tracking.plausible_speed_mps,
+        "tracking.plausible_accel_mps2": tracking.plausible_accel_mps2,
     }
     for name, noise in [("intake.mavlink_noise", intake.mavlink_noise)] + [
         (f"intake.adsb_noise.{k}", v) for k, v in intake.adsb_noise.items()
@@ -521,6 +556,10 @@ def validate(cfg: CompanionConfig, where: str = "config") -> None:
         "tracking.accel_psd_m2ps3": tracking.accel_psd_m2ps3,
         "tracking.vert_accel_psd_m2ps3": tracking.vert_accel_psd_m2ps3,
         "tracking.vertical_margin_m": tracking.vertical_margin_m,
+        "tracking.coast_intervals": tracking.coast_intervals,
+        "tracking.reconfirm_s": tracking.reconfirm_s,
+        "intake.adsb_time_sigma_s": intake.adsb_time_sigma_s,
+        "intake.utm_time_sigma_s": intake.utm_time_sigma_s,
     }
     if tracking.predict_accel_psd_m2ps3 is not None:
         non_negative["tracking.predict_accel_psd_m2ps3"] = tracking.predict_accel_psd_m2ps3
@@ -556,6 +595,11 @@ def validate(cfg: CompanionConfig, where: str = "config") -> None:
     if not 0.0 < tracking.gate_prob < 1.0:
         raise ConfigError(
             f"{where}: tracking.gate_prob must be in (0, 1), got {tracking.gate_prob}"
+        )
+    if not 0.0 < tracking.velocity_check_prob < 1.0:
+        raise ConfigError(
+            f"{where}: tracking.velocity_check_prob must be in (0, 1), got "
+            f"{tracking.velocity_check_prob}"
         )
     if not 0.0 <= tracking.hover_prob < 1.0:
         raise ConfigError(

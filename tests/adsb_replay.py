@@ -30,10 +30,12 @@ from companion.traffic.track_manager import TrackManager
 from companion.traffic.tracking import manoeuvre_sigma_at, speed_bound_mps
 from planner.obstacles import manoeuvre_variance
 from sitl_tests.sim.recording import Recording, load_recording
+from sitl_tests.sim.traffic import replay_reports
 from tests.traffic_messages import adsb, global_position
 
 DATA = Path(__file__).resolve().parent / "data" / "adsb"
 CHI2_2_99 = 9.2103
+_NOT_OUTCOMES = ("restart", "velocity_distrusted")  # counted beside the intake's outcomes
 
 
 @dataclass
@@ -92,8 +94,21 @@ class Replay:
         )  # fmt: skip
 
     @property
+    def reports(self) -> int:
+        return sum(v for k, v in self.outcomes.items() if k not in _NOT_OUTCOMES)
+
+    @property
     def gated_fraction(self) -> float:
-        n = sum(self.outcomes.values())
+        """Share of the real reports outside their track's gate: rejected ("gate") or taken
+        only because the track's own reports explained them ("restart": the model's
+        prediction did not hold them, which is what this figure scores)."""
+        n = self.reports
+        return (self.outcomes.get("gate", 0) + self.outcomes.get("restart", 0)) / n if n else 0.0
+
+    @property
+    def rejected_fraction(self) -> float:
+        """Share of the real reports that updated no track of their address ("gate")."""
+        n = self.reports
         return self.outcomes.get("gate", 0) / n if n else 0.0
 
 
@@ -113,9 +128,13 @@ def replay(
     tracking: TrackingConfig,
     intake: IntakeConfig | None = None,
     horizons_s: tuple[float, ...] = (10.0, 15.0, 30.0),
+    emitter: int | None = None,
 ) -> Replay:
-    """Replay one recording (see the module docstring)."""
+    """Replay one recording (see the module docstring); ``emitter``: report it with this
+    emitter type instead of the recording's (0: no category)."""
     tracking = dataclasses.replace(tracking, set_aside_prob=0.0)
+    if emitter is not None:
+        rec = dataclasses.replace(rec, emitter_type=emitter)
     parts = [
         _replay_segment(seg, tracking, intake or IntakeConfig(), horizons_s)
         for seg in rec.segments(tracking.delete_after_s)
@@ -136,24 +155,51 @@ def intake_for(
     return intake
 
 
-def report(seg: Recording, k: int, east_offset_m: float = 0.0):
-    """Report ``k`` as the ADSB_VEHICLE message a receiver gives, optionally moved east."""
-    has_vel = np.isfinite(seg.gs_mps[k]) and np.isfinite(seg.track_deg[k])
+def report(seg: Recording, k: int, east_offset_m: float = 0.0, velocity=None, emitter=None,
+           alt_offset_m: float | None = None):  # fmt: skip
+    """Report ``k`` as the ADSB_VEHICLE message a receiver gives, optionally moved east, with
+    another velocity (``velocity``: (ground speed m/s, track deg, vertical rate m/s), or
+    ``()`` for none), emitter type or a pressure altitude ``alt_offset_m`` above the
+    recorded one."""
+    gs, trk, vr = seg.gs_mps[k], seg.track_deg[k], seg.vrate_mps[k]
+    if velocity is not None:
+        gs, trk, vr = velocity if velocity else (np.nan, np.nan, np.nan)
+    has_vel = np.isfinite(gs) and np.isfinite(trk)
     lat = float(seg.lat_deg[k])
     dlon = np.degrees(east_offset_m / (6_371_000.0 * np.cos(np.radians(lat))))
+    baro = alt_offset_m is not None
     return adsb(
         icao=seg.icao,
         lat_deg=lat,
         lon_deg=float(seg.lon_deg[k]) + dlon,
-        alt_m=float(_altitudes(seg)[k]),
-        heading_deg=float(seg.track_deg[k]) if has_vel else 0.0,
-        speed_mps=min(float(seg.gs_mps[k]), 650.0) if has_vel else 0.0,
-        vz_mps=float(np.nan_to_num(seg.vrate_mps[k])),
+        alt_m=float(_altitudes(seg)[k]) + (alt_offset_m or 0.0),
+        heading_deg=float(trk) if has_vel else 0.0,
+        speed_mps=min(float(gs), 650.0) if has_vel else 0.0,
+        vz_mps=float(np.nan_to_num(vr)),
         flags=0x1FF if has_vel else 0x1FF & ~(0x04 | 0x08 | 0x80),
         tslc=1,
-        emitter=seg.emitter_type,
-        altitude_type=1 if np.isfinite(seg.alt_m).all() else 0,
+        emitter=seg.emitter_type if emitter is None else emitter,
+        altitude_type=0 if baro or not np.isfinite(seg.alt_m).all() else 1,
     )
+
+
+def degraded_reports(seg: Recording, spec: dict, seed: int = 0) -> list[tuple[float, object]]:
+    """The segment's reports degraded as ``spec`` says (the sim's ``replay`` keys,
+    sitl_tests/sim/traffic.py ``replay_reports``): (receive time s from the segment's first
+    report, ADSB_VEHICLE message) in the order received."""
+    vel = seg.vel_enu_mps()
+    send, index, rep_vel = replay_reports(seg.t_s, vel, spec, np.random.default_rng(seed), "test")
+    out = []
+    for t, k, v in zip(send, index, rep_vel, strict=True):
+        if np.all(np.isfinite(v[:2])):
+            velocity = (float(np.hypot(v[0], v[1])),
+                        float(np.degrees(np.arctan2(v[0], v[1])) % 360.0), float(v[2]))  # fmt: skip
+        else:
+            velocity = ()
+        out.append((float(t), report(seg, int(k), velocity=velocity,
+                                     emitter=spec.get("emitter_type"),
+                                     alt_offset_m=spec.get("barometric_offset_m"))))  # fmt: skip
+    return out
 
 
 def _altitudes(seg: Recording) -> np.ndarray:
@@ -178,6 +224,8 @@ def _replay_segment(
         for obs in obstacles:
             if obs.name == track_id:
                 predictions[k] = obs
+    outcomes["restart"] = manager.counters.restarts
+    outcomes["velocity_distrusted"] = manager.counters.velocity_distrusted
     interval = float(np.median(np.diff(seg.t_s)))
     tol = max(0.6, 0.5 * interval)
     rows: dict[str, list] = defaultdict(list)

@@ -16,7 +16,16 @@ import numpy as np
 import pytest
 
 from companion.config import TrackingConfig
-from tests.adsb_replay import CHI2_2_99, Replay, intake_for, recordings, replay, report, summary
+from tests.adsb_replay import (
+    CHI2_2_99,
+    Replay,
+    degraded_reports,
+    intake_for,
+    recordings,
+    replay,
+    report,
+    summary,
+)
 
 KINDS = ("rotorcraft", "glider", "calibration", "airliner")
 CHECKED = ("next", "10s", "15s")
@@ -101,3 +110,91 @@ def test_a_spoofer_on_a_real_helicopter_is_gated_and_never_moves_its_track():
     assert fake is not None and fake.confirmed
     offset = fake.state[:2] - pos[299, :2]
     assert abs(offset[0] - 1500.0) < 100.0 and abs(offset[1]) < 100.0, offset
+
+
+DEGRADED = {
+    "as recorded": {},
+    "velocity frozen": {"freeze_velocity": [0.0, 1e9]},
+    "0.1 Hz": {"decimate_s": 10.0},
+    "0.2 Hz": {"decimate_s": 5.0},
+    "jitter 2 s": {"time_jitter_s": 2.0},
+    "position only": {"position_only": True},
+    "barometric": {"barometric_offset_m": 30.0},
+    "no category": {"emitter_type": 0},
+    "network feed": {"decimate_s": 10.0, "time_jitter_s": 2.0, "emitter_type": 0},
+}
+
+
+def _windows(rec, length_s: float = 150.0, count: int = 6):
+    """``count`` windows of the recording, evenly spread, each without a gap over 30 s."""
+    segs = [s for s in rec.segments(30.0) if s.t_s[-1] >= length_s]
+    starts = [(s, float(a)) for s in segs for a in np.linspace(0.0, s.t_s[-1] - length_s, 3)]
+    picked = [starts[int(i)] for i in np.linspace(0, len(starts) - 1, min(count, len(starts)))]
+    return [s.window(a, a + length_s) for s, a in picked]
+
+
+def _physical(seg, cfg: TrackingConfig) -> bool:
+    """No recorded report of the window jumps further from the one before than an aircraft
+    flies at ``plausible_speed_mps`` (with 3 sigma of 15 m noise): the spoofed recording's
+    jumps of tens of kilometres are no aircraft to follow."""
+    pos = seg.enu_m()[:, :2]
+    step = np.hypot(*np.diff(pos, axis=0).T)
+    return bool(np.all(step <= cfg.plausible_speed_mps * np.diff(seg.t_s) + 64.0))
+
+
+@pytest.mark.parametrize("name", DEGRADED)
+def test_every_degraded_recording_is_an_obstacle_by_its_third_report(name):
+    """Every recording, degraded as real feeds degrade (the sim's replay keys), from six
+    starting points each: the aircraft is a confirmed track (an obstacle) by its third report,
+    whatever its velocity field, report rate, time jitter, altitude or category (README: the
+    bound (confirm_reports - 1) / f + 2 j, counted from the last silence longer than
+    confirm_gap_s), and stays one at every later report. Windows whose recorded positions
+    jump further than an aircraft flies (the spoofed airliner) are left out; a single such
+    report inside a window is rejected, and counted."""
+    cfg = TrackingConfig()
+    worst, tried, rejected, lost, junk = 0, 0, 0, 0, 0
+    for i, rec in enumerate(recordings()):
+        for j, seg in enumerate(_windows(rec)):
+            if not _physical(seg, cfg):
+                junk += 1
+                continue
+            intake = intake_for(seg, cfg)
+            tid = f"icao:{seg.icao:06X}"
+            confirmed_at, n, last = None, 0, -np.inf
+            for t, msg in degraded_reports(seg, DEGRADED[name], 10 * i + j):
+                # A silence longer than confirm_gap_s starts the count again (a new aircraft).
+                n = 1 if t - last > cfg.confirm_gap_s else n + 1
+                last = t
+                outcome = intake.handle(msg, t + 3.0)
+                track = intake.manager.get(tid)
+                if confirmed_at is None and track is not None and track.confirmed:
+                    confirmed_at = n
+                if confirmed_at is not None:
+                    rejected += outcome == "gate"
+                    lost += intake.manager.n_confirmed == 0
+            assert confirmed_at is not None, f"{rec.name} window {j}: never confirmed"
+            worst = max(worst, confirmed_at)
+            tried += 1
+    print(f"{name}: {tried} windows ({junk} with impossible jumps left out), confirmed by "
+          f"report {worst} at the latest, {rejected} later reports rejected, {lost} times not "
+          "an obstacle")  # fmt: skip
+    assert tried >= 60 and worst <= 3
+    assert lost == 0
+
+
+def test_a_dropout_never_makes_a_confirmed_aircraft_new_again():
+    """25 s without reports (a 1 Hz helicopter, a 0.1 Hz glider): the first report after it
+    finds the aircraft an obstacle already (coasting, or reconfirmed at once)."""
+    for name, gap_at in (("ambulances_rega_sg", 40.0), ("gliders_sisteron", 60.0)):
+        (rec,) = [r for r in recordings() if r.name == name]
+        seg = _windows(rec)[0]
+        spec = {"dropouts": [[gap_at, 25.0]], "decimate_s": 0.0}
+        intake = intake_for(seg, TrackingConfig())
+        tid = f"icao:{seg.icao:06X}"
+        for t, msg in degraded_reports(seg, spec):
+            intake.handle(msg, t + 3.0)
+            if t >= gap_at + 25.0:
+                assert intake.manager.get(tid).confirmed, (name, t)
+                break
+        else:
+            pytest.fail(f"{name}: no report after the dropout")

@@ -24,8 +24,10 @@ def meas(track_id, t_s, e=0.0, n=0.0, u=100.0, vel=(10.0, 0.0, 0.0), sd=5.0, emi
     )
 
 
-def flying(mgr, track_id, t0, n, e0=0.0, north=0.0, u=100.0, dt=1.0, speed=10.0, emitter=None):
-    """``n`` reports of an aircraft flying east at ``speed`` m/s from ``e0``."""
+def flying(mgr, track_id, t0, n, e0=0.0, north=0.0, u=100.0, dt=1.0, speed=10.0, emitter=None,
+           vel=(1.0, 0.0, 0.0)):  # fmt: skip
+    """``n`` reports of an aircraft flying east at ``speed`` m/s from ``e0``, with its velocity
+    (``vel`` in units of ``speed``) or position-only (``vel=None``)."""
     return [
         mgr.ingest(
             meas(
@@ -34,7 +36,7 @@ def flying(mgr, track_id, t0, n, e0=0.0, north=0.0, u=100.0, dt=1.0, speed=10.0,
                 e=e0 + speed * k * dt,
                 n=north,
                 u=u,
-                vel=(speed, 0.0, 0.0),
+                vel=None if vel is None else tuple(speed * np.asarray(vel)),
                 emitter=emitter,
             )
         )  # fmt: skip
@@ -48,23 +50,40 @@ def obstacle_names(mgr, t_s=0.0):
 
 def test_a_new_address_is_tentative_until_three_consistent_reports_confirm_it():
     mgr = TrackManager(TrackingConfig(confirm_reports=3, confirm_gap_s=12.0))
-    assert flying(mgr, "icao:000001", 0.0, 2) == [None, None]
+    assert flying(mgr, "icao:000001", 0.0, 2, vel=None) == [None, None]  # position only
     assert not mgr.get("icao:000001").confirmed and obstacle_names(mgr) == set()
     assert mgr.picture(1.0, 30.0).tentative == 1 and mgr.picture(1.0, 30.0).track_ids == set()
-    assert mgr.ingest(meas("icao:000001", 2.0, e=20.0)) is None  # the third in a row
+    assert mgr.ingest(meas("icao:000001", 2.0, e=20.0, vel=None)) is None  # the third in a row
     assert mgr.get("icao:000001").confirmed and obstacle_names(mgr) == {"icao:000001"}
     assert mgr.counters.confirmed == 1
     # A source that reports every 5 s is confirmed too, 10 s after its first report.
-    flying(mgr, "icao:000005", 0.0, 3, dt=5.0, e0=3000.0)
+    flying(mgr, "icao:000005", 0.0, 3, dt=5.0, e0=3000.0, vel=None)
     assert mgr.get("icao:000005").confirmed
+
+
+def test_two_reports_whose_velocities_agree_with_their_displacement_confirm():
+    """Two independent measurements of one motion (the displacement and the reported
+    velocities) confirm at the second report; a velocity field that disagrees does not."""
+    mgr = TrackManager(TrackingConfig(confirm_reports=3, confirm_reports_corroborated=2))
+    assert flying(mgr, "icao:000001", 0.0, 2) == [None, None]  # 10 m/s, velocity 10 m/s
+    assert mgr.get("icao:000001").confirmed
+    # A 0.1 Hz feed: 10 s after the first report.
+    flying(mgr, "icao:000002", 0.0, 2, dt=10.0, e0=4000.0, speed=60.0)
+    assert mgr.get("icao:000002").confirmed
+    # Reports moving at 100 m/s whose velocity field says 10 m/s: the third confirms.
+    for k in range(2):
+        mgr.ingest(meas("icao:000003", 5.0 * k, e=-4000.0 + 500.0 * k, vel=(10.0, 0.0, 0.0)))
+    assert not mgr.get("icao:000003").confirmed
+    mgr.ingest(meas("icao:000003", 10.0, e=-3000.0, vel=(10.0, 0.0, 0.0)))
+    assert mgr.get("icao:000003").confirmed
 
 
 def test_a_gap_restarts_confirmation_and_silent_tentative_tracks_are_deleted():
     mgr = TrackManager(TrackingConfig(confirm_reports=3, confirm_gap_s=12.0))
     mgr.ingest(meas("icao:00000A", 0.0))  # a single report, never again
-    flying(mgr, "icao:00000B", 0.0, 2, dt=2.0)  # 2 reports, then 13 s of silence ...
-    mgr.ingest(meas("icao:00000C", 1.0, e=900.0))
-    flying(mgr, "icao:00000C", 14.0, 2, e0=1030.0)  # ... and C starts again after 13 s
+    flying(mgr, "icao:00000B", 0.0, 2, dt=2.0, vel=None)  # 2 reports, then 13 s of silence ...
+    mgr.ingest(meas("icao:00000C", 1.0, e=900.0, vel=None))
+    flying(mgr, "icao:00000C", 14.0, 2, e0=1030.0, vel=None)  # ... and C starts again after 13 s
     assert not mgr.get("icao:00000C").confirmed and mgr.get("icao:00000C").n_updates == 2
     assert mgr.get("icao:00000A") is None and mgr.get("icao:00000B") is None  # silent > 12 s
     assert mgr.prune(27.5) == ["icao:00000C"]
@@ -72,8 +91,8 @@ def test_a_gap_restarts_confirmation_and_silent_tentative_tracks_are_deleted():
     assert mgr.counters.reacquired == 1
 
 
-def test_lifecycle_coast_delete_reacquire():
-    mgr = TrackManager(TrackingConfig(delete_after_s=20.0))
+def test_lifecycle_coast_delete_reconfirm_reacquire():
+    mgr = TrackManager(TrackingConfig(delete_after_s=20.0, reconfirm_s=60.0))
     flying(mgr, "icao:000001", 0.0, 6)
     flying(mgr, "sysid:1", 0.0, 3, e0=500.0)  # ICAO 1 and sysid 1 kept apart
     assert len(mgr) == 2 and mgr.n_confirmed == 2
@@ -88,11 +107,24 @@ def test_lifecycle_coast_delete_reacquire():
     assert mgr.prune(22.5) == ["sysid:1"]  # silent 20.5 s; the other for 17.5 s
     assert mgr.prune(25.5) == ["icao:000001"]
     assert len(mgr) == 0 and mgr.counters.deleted == 2
-    # Re-acquisition: a fresh (tentative) track from the new report, not the old state.
+    # Back 35 s after its last report, within reach: a fresh track from the new report (not
+    # the old state), confirmed at once: a dropout does not make an aircraft new again.
     assert mgr.ingest(meas("icao:000001", 40.0, e=-300.0, vel=None)) is None
     fresh = mgr.get("icao:000001")
-    assert fresh.n_updates == 1 and fresh.state[0] == -300.0 and not fresh.confirmed
-    assert mgr.counters.reacquired == 1
+    assert fresh.n_updates == 1 and fresh.state[0] == -300.0 and fresh.confirmed
+    assert mgr.counters.reacquired == 1 and mgr.counters.reconfirmed == 1
+    # Back after longer than reconfirm_s: tentative, as any new address.
+    assert mgr.ingest(meas("sysid:1", 85.0, e=500.0, vel=None)) is None
+    assert not mgr.get("sysid:1").confirmed and mgr.counters.reconfirmed == 1
+
+
+def test_a_slow_feed_coasts_its_own_report_intervals_before_deletion():
+    mgr = TrackManager(TrackingConfig(delete_after_s=20.0, coast_intervals=4.0))
+    flying(mgr, "icao:000001", 0.0, 4, dt=10.0, speed=50.0)  # a 0.1 Hz feed, last at 30 s
+    flying(mgr, "icao:000002", 0.0, 30, e0=5000.0)  # 1 Hz, last at 29 s
+    assert mgr.prune(55.0) == ["icao:000002"]  # silent 26 s: more than 20 s
+    assert mgr.prune(69.0) == []  # 39 s: less than 4 report intervals
+    assert mgr.prune(71.0) == ["icao:000001"]
 
 
 def test_a_jump_is_gated_counted_and_followed_as_a_competing_hypothesis():

@@ -46,6 +46,7 @@ class DemoScenario:
     description: str = ""
     fence: str | None = None  # the simulated autopilot's geofence (sitl_tests/sim/fence.py)
     fence_change: tuple[float, str] | None = None  # sim only: (sim s, file) a new fence
+    sim_params: tuple[str, ...] = ()  # sim only: NAME=VALUE parameters it starts with
 
 
 SCENARIOS = {
@@ -234,6 +235,8 @@ def _fly_sim(sc, traffic, truth_path, speedup, seed, cfg, workdir, faults, rereq
         args += ["--fence", str(SCENARIO_DIR / sc.fence)]
     if sc.fence_change is not None:
         args += ["--fence-change", f"{sc.fence_change[0]}:{SCENARIO_DIR / sc.fence_change[1]}"]
+    for item in sc.sim_params:
+        args += ["--param", item]
     if faults:
         args += ["--faults", faults]
     if rerequest_s is not None:

@@ -128,6 +128,7 @@ class Companion:
         self._wake = threading.Condition()
         self._woken = False
         self._n_tracks = 0
+        self._confirmed_ids: frozenset[str] = frozenset()
         self._n_accepted = 0
         self._last_wake = -math.inf
         self._report_mono: float | None = None
@@ -373,6 +374,7 @@ class Companion:
         picture = self.manager.picture(
             now, horizon, (0.0, p.alt_rel_m), p.protected_radius_m, p.committed_horizon_s
         )
+        self._note_confirmed(picture.track_ids, now)
         with self._report_lock:
             report, self._report_mono = self._report_mono, None
         view = VehicleView(
@@ -387,6 +389,17 @@ class Companion:
         )
         rate = max(self.clock.rate, 1e-3)
         return Observation(now, self.tb.monotonic(), rate, view, picture, results, report)
+
+    def _note_confirmed(self, track_ids: frozenset[str], now_s: float) -> None:
+        """Event-log each track newly confirmed (an obstacle from now on) with the vehicle
+        time of the report that started it: how long the aircraft was out of the picture."""
+        for tid in sorted(track_ids - self._confirmed_ids):
+            snap = self.manager.get(tid)
+            first = snap.first_t_s if snap is not None else None
+            self.events.record("track_confirmed", track=tid, first_report_s=first,
+                               after_s=None if first is None else now_s - first,
+                               reports=None if snap is None else snap.n_updates)  # fmt: skip
+        self._confirmed_ids = track_ids
 
     # ---------------------------------------------------------------------------- executing
 

@@ -384,6 +384,7 @@ class TrafficIntake:
             alt_m=alt_m,
             emitter_type=emitter,
             callsign=callsign,
+            time_sigma_s=cfg.adsb_time_sigma_s,
         ), (icao, _LastReport(key, tslc, rx_t_s))
 
     def _is_echo(self, own: OwnshipState, pos: np.ndarray, vel: np.ndarray | None) -> bool:
@@ -452,9 +453,10 @@ class TrafficIntake:
         pos_sd = max(h_acc * 1e-3, cfg.utm_min_sigma_m) if h_acc > 0 else fallback.pos_sigma_m
         alt_sd = max(v_acc * 1e-3, cfg.utm_min_sigma_m) if v_acc > 0 else fallback.alt_sigma_m
         vel_sd = max(vel_acc * 0.01, 0.05) if vel_acc > 0 else fallback.vel_sigma_mps
-        t_s = rx_t_s
+        t_s, time_sd = rx_t_s, cfg.adsb_time_sigma_s
         if flags & UTM_TIME_VALID:
             t_s = self._source_clock(track_id).map(_int(msg, "time") * 1e-6, rx_t_s)
+            time_sd = cfg.utm_time_sigma_s
         if self.ownship is None:
             raise Drop("no_ownship")
         frame = self._require_frame()
@@ -470,6 +472,7 @@ class TrafficIntake:
             vel_enu_mps=vel,
             vel_cov_m2ps2=None if vel is None else np.eye(3) * vel_sd**2,
             alt_m=alt_m,
+            time_sigma_s=time_sd,
         )
 
     # ----------------------------------------------------------------- MAVLink vehicles

@@ -35,6 +35,9 @@ class Measurement:
     """Reported altitude (m, as reported: AMSL)."""
     emitter_type: int | None = None
     callsign: str = ""
+    time_sigma_s: float = 0.0
+    """Std (s) of the error of ``t_s`` as the position's time: a network feed's row time is not
+    its position's (README, "Tracking traffic"); it moves the position along the track."""
 
     @property
     def has_altitude(self) -> bool:

@@ -3,21 +3,38 @@ deletion, the two bounded pools, and the hand-over of confirmed tracks to the pl
 
 Policies (all from ``TrackingConfig``):
 
-* **Initiation (N in a row).** A report for an unknown address starts a *tentative* track. It
-  is *confirmed* by ``confirm_reports`` reports in a row that pass its gate, none more than
-  ``confirm_gap_s`` after the one before; a tentative track silent for longer is deleted. Only
-  confirmed tracks become planning obstacles; tentative ones are shown and counted. The cost: a
-  real new aircraft steers planning (confirm_reports - 1) report intervals after its first
-  report (2 s at 1 Hz, 10 s for a source that reports every 5 s).
+* **Initiation.** A report for an unknown address starts a *tentative* track. A report updates
+  a track when it passes the track's gate, or when the track's own last reports explain it
+  (``kinematics.plausible``: reachable at ``plausible_speed_mps``, and within what
+  ``plausible_accel_mps2`` can make of the last two): then the track's horizontal estimate is
+  made again from its reports' positions (``Track.restart_horizontal``, counted as
+  ``restarts``), so a stale velocity field, a manoeuvre or jittered report times never orphan
+  an aircraft. A track is *confirmed* by ``confirm_reports`` such reports in a row, none more
+  than ``confirm_gap_s`` after the one before, or by ``confirm_reports_corroborated`` when the
+  last two carry velocities that agree with their displacement (``kinematics.velocity_nis``);
+  a tentative track silent for ``confirm_gap_s`` is deleted. Reports that fit neither the
+  track nor its competing hypothesis (below) do not break its run. Only confirmed tracks
+  become planning obstacles; tentative ones are shown and counted. The cost, the longest a
+  real aircraft reported every 1/f seconds with report times off by up to j stays out of
+  planning: (confirm_reports - 1) / f + 2 j (README, "Tracking traffic").
+* **Velocity fields that disagree with the positions** are distrusted: when the displacement
+  between two reports disagrees with their reported velocities (``velocity_nis`` beyond the
+  chi-square(2) ``velocity_check_prob`` point, or the last ``VELOCITY_WINDOW`` of them together
+  beyond theirs), the address's velocities stop being applied (position-only updates, velocity
+  from the positions) until a full window agrees again (``velocity_distrusted`` counts it).
 * **The gate.** A report whose horizontal position lies outside the track's prediction at
   ``gate_prob`` (squared Mahalanobis distance of the innovation, position covariance of the
-  prediction plus the report's, beyond the chi-square(2) quantile) does not update the track
-  ("gate"). It updates a competing hypothesis for the address if it passes that one's gate,
-  else starts one (tentative, from the report). A confirmed competing hypothesis is an obstacle
-  of its own, ``<id>#2``: an address reported at two places is avoided at both. The hypothesis
-  that goes on being reported outlives the other (each is deleted after ``delete_after_s``
-  silent; a surviving ``#2`` takes the address's place). A ``#2`` whose estimate comes within
-  the gate of its address's track is the same aircraft, and is deleted ("merged").
+  prediction plus the report's and its time error's, beyond the chi-square(2) quantile) and
+  that the track's own reports do not explain does not update the track ("gate"). It updates a
+  competing hypothesis for the address in the same way, else starts one (tentative, from the
+  report). A confirmed competing hypothesis is an obstacle of its own, ``<id>#2``: an address
+  reported at two places is avoided at both. The hypothesis that goes on being reported
+  outlives the other (each is deleted after it is silent for ``delete_after_s``, or
+  ``coast_intervals`` of its report intervals when longer: a 0.1 Hz source coasts 40 s; a
+  surviving ``#2`` takes the address's place). A ``#2`` whose estimate comes within the gate of
+  its address's track is the same aircraft, and is deleted ("merged"). A confirmed track that
+  was deleted and reports again within ``reconfirm_s`` from where it could have reached is
+  confirmed at once ("reconfirmed"): a dropout never makes an aircraft new again.
 * **Bounds.** At most ``max_tracks`` confirmed and ``max_tentative`` tentative tracks, in
   separate pools. A new address with the tentative pool full replaces the tentative track with
   the fewest reports (the oldest among those), so single-shot invented addresses replace one
@@ -42,19 +59,22 @@ from __future__ import annotations
 import math
 import threading
 from collections import OrderedDict
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 from scipy.stats import chi2, norm
 
 from companion.config import TrackingConfig
+from companion.traffic.kinematics import Fix, Limits, plausible, reachable, velocity_nis
 from companion.traffic.measurement import Measurement
 from companion.traffic.picture import TrafficPicture
 from companion.traffic.tracking import (
     HORIZONTAL,
+    VELOCITY_WINDOW,
     Track,
     TrackPrediction,
     predict_horizontal_batch,
+    speed_bound_mps,
 )
 from planner.obstacles import ConstantVelocityObstacle
 
@@ -75,6 +95,9 @@ class ManagerCounters:
     reacquired: int = 0
     merged: int = 0  # competing hypotheses found to be their address's own aircraft
     resets: int = 0
+    restarts: int = 0  # gate failures the track's own reports explained (estimate made again)
+    velocity_distrusted: int = 0  # tracks whose velocity field was found to disagree
+    reconfirmed: int = 0  # deleted confirmed tracks back within reconfirm_s
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
@@ -95,6 +118,7 @@ class TrackSnapshot:
     callsign: str
     emitter_type: int | None
     prediction: TrackPrediction  # at the time the snapshot was asked for
+    first_t_s: float = float("nan")  # vehicle time of the report that started the track
 
 
 class TrackManager:
@@ -114,6 +138,15 @@ class TrackManager:
         self._n_tentative = 0
         self._singles: OrderedDict[str, None] = OrderedDict()  # tentative, one report, by age
         self._gate_d2 = float(chi2.isf(1.0 - self.config.gate_prob, 2))
+        self._limits = Limits(
+            self.config.plausible_speed_mps, self.config.plausible_accel_mps2,
+            math.sqrt(self._gate_d2),
+        )  # fmt: skip
+        p_vel = self.config.velocity_check_prob
+        self._vel_bad = [float(chi2.isf(1.0 - p_vel, 2 * n)) for n in range(1, VELOCITY_WINDOW + 1)]
+        self._vel_good = float(chi2.isf(0.5, 2 * VELOCITY_WINDOW))
+        self._corroborated = float(chi2.isf(0.01, 2))
+        self._lost: OrderedDict[str, Fix] = OrderedDict()  # deleted confirmed tracks, last fix
         hover = self.config.hover_prob
         self._hover_nis = float(chi2.isf(1.0 - hover, 2)) if hover > 0.0 else 0.0
         self._lock = threading.RLock()
@@ -138,28 +171,73 @@ class TrackManager:
                 return self._start(meas.track_id, meas)
             if meas.t_s <= main.t_s:
                 return "out_of_order"
-            if main.gate_d2(meas) <= self._gate_d2:
-                self._update(main, meas)
+            if self._take(main, meas):
                 return None
             self.counters.gated += 1
             alt_id = meas.track_id + ALT_SUFFIX
             alt = self._tracks.get(alt_id)
-            if alt is not None and meas.t_s > alt.t_s and alt.gate_d2(meas) <= self._gate_d2:
-                self._update(alt, meas)
-            else:
+            if alt is None or not meas.t_s > alt.t_s or not self._take(alt, meas):
                 if alt is not None:
                     self._remove(alt_id)
                 self._start(alt_id, meas)
             return "gate"
 
-    def _update(self, track: Track, meas: Measurement) -> None:
+    def _take(self, track: Track, meas: Measurement) -> bool:
+        """Update ``track`` with ``meas`` if its gate passes or its own last reports explain
+        the report (module docstring: its horizontal estimate is then made again); False
+        leaves the track as it was."""
+        fix = Fix.of(meas)
+        nis = velocity_nis(track.fixes[-1], fix, self._limits)
+        window = [*track.velocity_nis, nis][-VELOCITY_WINDOW:] if nis is not None else []
+        trusted = self._velocity_trust(track.velocity_trusted, window)
+        used = meas
+        if not trusted and meas.vel_enu_mps is not None:
+            used = replace(meas, vel_enu_mps=None, vel_cov_m2ps2=None)
+        restart = False
+        if track.gate_d2(used) > self._gate_d2:
+            speed = speed_bound_mps(track.kf.x[3:5], track.kf.P[3:5, 3:5])
+            if not plausible(track.fixes, fix, self._limits, speed):
+                return False
+            restart = True
+        if nis is not None:
+            track.velocity_nis.append(nis)
+        if track.velocity_trusted and not trusted:
+            self.counters.velocity_distrusted += 1
+        track.velocity_trusted = trusted
+        if restart:
+            track.restart_horizontal(self.config.plausible_accel_mps2)
+            self.counters.restarts += 1
+        self._update(track, used, fix)
+        return True
+
+    def _velocity_trust(self, trusted: bool, window: list[float]) -> bool:
+        """Whether an address's velocity field is applied after the velocity tests ``window``
+        (newest last): distrusted when the newest, or the window together, is beyond its
+        ``velocity_check_prob`` point; trusted again only when a full window agrees."""
+        if not window:
+            return trusted
+        if window[-1] > self._vel_bad[0] or sum(window) > self._vel_bad[len(window) - 1]:
+            return False
+        if trusted:
+            return True
+        return len(window) == VELOCITY_WINDOW and sum(window) <= self._vel_good
+
+    def _update(self, track: Track, meas: Measurement, fix: Fix) -> None:
         track.note_report(meas.t_s - track.t_s, self.config.confirm_gap_s)
-        track.update(meas)
+        track.update(meas, fix)
         self.counters.updated += 1
         self._range_m[track.track_id] = self._range_of(meas)
         self._singles.pop(track.track_id, None)
         if not track.confirmed:
-            if track.run_length >= self.config.confirm_reports:
+            need = self.config.confirm_reports
+            if (
+                track.velocity_trusted
+                and meas.vel_enu_mps is not None
+                and track.velocity_nis
+                and track.velocity_nis[-1] <= self._corroborated
+            ):
+                need = min(need, self.config.confirm_reports_corroborated)
+            if track.run_length >= need:
                 self._confirm(track)
 
     def _confirm(self, track: Track) -> None:
@@ -215,8 +293,15 @@ class TrackManager:
         if track_id in self._deleted:
             del self._deleted[track_id]
             self.counters.reacquired += 1
-        if cfg.confirm_reports <= 1:
+        lost = self._lost.pop(track_id, None)
+        back = (
+            lost is not None
+            and meas.t_s - lost.t_s <= cfg.reconfirm_s
+            and reachable(lost, track.fixes[-1], self._limits)
+        )
+        if cfg.confirm_reports <= 1 or back:
             self._confirm(track)
+            self.counters.reconfirmed += int(back and track.confirmed)
         return None
 
     def _remove(self, track_id: str) -> None:
@@ -240,7 +325,8 @@ class TrackManager:
         gone = []
         for tid, tr in list(self._tracks.items()):
             if tr.confirmed:
-                dead = tr.t_s < now_s - cfg.delete_after_s
+                coast = max(cfg.delete_after_s, cfg.coast_intervals * (tr.interval_s or 0.0))
+                dead = tr.t_s < now_s - coast
             else:
                 dead = tr.t_s < now_s - cfg.confirm_gap_s
                 self.counters.unconfirmed += int(dead)
@@ -250,6 +336,10 @@ class TrackManager:
                 self._deleted[tid] = None
                 if len(self._deleted) > _REMEMBER_DELETED:
                     self._deleted.popitem(last=False)
+                if tr.confirmed:
+                    self._lost[tid] = tr.fixes[-1]
+                    if len(self._lost) > _REMEMBER_DELETED:
+                        self._lost.popitem(last=False)
         self._merge_shadows(now_s)
         for tid in gone:
             alt_id = tid + ALT_SUFFIX
@@ -289,6 +379,7 @@ class TrackManager:
             self._tracks.clear()
             self._range_m.clear()
             self._singles.clear()
+            self._lost.clear()
             self._n_confirmed = self._n_tentative = 0
             self._last_prune_s = -np.inf
             self.counters.resets += 1
@@ -327,7 +418,7 @@ class TrackManager:
         return TrackSnapshot(
             track.track_id, track.source, track.confirmed, track.t_s, track.kf.x.copy(),
             track.kf.P.copy(), track.n_updates, track.has_altitude, track.callsign,
-            track.emitter_type, track.predict(t_s),
+            track.emitter_type, track.predict(t_s), track.first_t_s,
         )  # fmt: skip
 
     def predict_horizontal(self, times_s: np.ndarray) -> tuple[list[str], np.ndarray, np.ndarray]:

@@ -29,12 +29,14 @@ checks both agree.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
 from numba import njit
 
+from companion.traffic.kinematics import Fix
 from companion.traffic.measurement import Measurement
 from planner.obstacles import ConstantVelocityObstacle
 
@@ -43,6 +45,8 @@ POS = np.array([0, 1, 2])
 VEL = np.array([3, 4, 5])
 HORIZONTAL = np.array([0, 1, 3, 4])  # [E, N, vE, vN], the planner's state order
 _EYE6 = np.eye(6)
+FIXES_KEPT = 4  # reports a track keeps for the kinematic checks (companion/traffic/kinematics.py)
+VELOCITY_WINDOW = 3  # velocity-consistency tests a track remembers
 
 
 def cv_transition(dt_s: float) -> np.ndarray:
@@ -105,6 +109,14 @@ def _mahalanobis2(dx: float, dy: float, cov: np.ndarray) -> float:
     if not det > 0.0:
         return math.inf
     return float((cov[1, 1] * dx * dx - 2 * cov[0, 1] * dx * dy + cov[0, 0] * dy * dy) / det)
+
+
+def _jitter_cov(x: np.ndarray, p: np.ndarray, time_sigma_s: float) -> np.ndarray:
+    """Horizontal position covariance (2, 2) of a report whose time is off by N(0, sigma_t^2):
+    sigma_t^2 (v v^T + P_vv) for the track's velocity estimate v (state ``x``, covariance
+    ``p``)."""
+    v = x[3:5]
+    return time_sigma_s**2 * (np.outer(v, v) + p[3:5, 3:5])
 
 
 def speed_bound_mps(vel_mps: np.ndarray, vel_cov_m2ps2: np.ndarray) -> float:
@@ -178,10 +190,16 @@ class Track:
             self.predict_accel_psd_m2ps3, self.vert_accel_psd_m2ps3
         )
         self.t_s = first.t_s
+        self.first_t_s = first.t_s  # vehicle time of the report that started the track
         self.n_updates = 1
         self.has_altitude = first.has_altitude
         self.confirmed = False
         self.run_length = 1  # reports in a row, none further than the confirmation gap apart
+        self.fixes: deque[Fix] = deque([Fix.of(first)], maxlen=FIXES_KEPT)
+        self.velocity_trusted = True
+        self.velocity_nis: deque[float] = deque(maxlen=VELOCITY_WINDOW)
+        self.interval_s: float | None = None  # typical report interval (EWMA of the gaps), s
+        self.init_speed_sigma_mps = float(init_speed_sigma_mps)
 
         x = np.zeros(6)
         p = np.zeros((6, 6))
@@ -219,24 +237,71 @@ class Track:
     def state_cov(self) -> np.ndarray:
         return self.kf.P
 
-    def update(self, meas: Measurement) -> str | None:
-        """Apply a newer measurement; returns None, or "out_of_order" (state left unchanged)."""
+    def update(self, meas: Measurement, fix: Fix | None = None) -> str | None:
+        """Apply a newer measurement; returns None, or "out_of_order" (state left unchanged).
+        ``fix``: the report as the kinematic checks keep it (default: from ``meas``; the
+        manager passes the report as received when it strips a distrusted velocity)."""
         dt = meas.t_s - self.t_s
         if not dt > 0.0:
             return "out_of_order"
-        kf = self.kf
-        f = self._transition
-        f[0, 3] = f[1, 4] = f[2, 5] = dt
-        kf.predict(F=f, Q=process_noise(dt, self._q_filter))
-        z, h, r = _measurement_model(meas)
-        kf.update(z, R=r, H=h)
-        _symmetrize(kf.P)  # a fresh array from update
+        self._filter(meas, dt)
+        gap = dt
+        self.interval_s = gap if self.interval_s is None else 0.8 * self.interval_s + 0.2 * gap
         self.t_s = meas.t_s
         self.n_updates += 1
         self.has_altitude = self.has_altitude or meas.has_altitude
         if meas.callsign:
             self.callsign = meas.callsign
+        self.fixes.append(fix if fix is not None else Fix.of(meas))
         return None
+
+    def _filter(self, meas: Measurement, dt: float) -> None:
+        """Kalman predict over ``dt`` and update with ``meas``; a report time's error
+        (``meas.time_sigma_s``) adds sigma_t^2 (v v^T + P_vv) to the position noise: the
+        position is where the aircraft was up to sigma_t earlier or later."""
+        kf = self.kf
+        f = self._transition
+        f[0, 3] = f[1, 4] = f[2, 5] = dt
+        kf.predict(F=f, Q=process_noise(dt, self._q_filter))
+        z, h, r = _measurement_model(meas)
+        if meas.time_sigma_s > 0.0:
+            r[:2, :2] += _jitter_cov(kf.x, kf.P, meas.time_sigma_s)
+        kf.update(z, R=r, H=h)
+        _symmetrize(kf.P)  # a fresh array from update
+
+    def restart_horizontal(self, accel_mps2: float) -> None:
+        """Forget the horizontal estimate and make it again from the positions of the last
+        reports kept (``fixes``), at the track's time: position from the last, velocity from
+        the positions alone (a Kalman pass over them with white acceleration of
+        ``accel_mps2``^2 x 1 s as PSD). For a track whose own reports explain a report its
+        prediction did not (a stale velocity field, a manoeuvre, jittered times): the
+        reported velocities are not used, the vertical state is kept."""
+        fixes = list(self.fixes)
+        x = np.zeros(4)
+        p = np.diag([fixes[0].var_m2, fixes[0].var_m2, self.init_speed_sigma_mps**2,
+                     self.init_speed_sigma_mps**2])  # fmt: skip
+        x[:2] = fixes[0].en_m
+        q = accel_mps2**2
+        for prev, fix in zip(fixes[:-1], fixes[1:], strict=True):
+            dt = fix.t_s - prev.t_s
+            f = np.eye(4)
+            f[0, 2] = f[1, 3] = dt
+            qd = q * np.block([[dt**3 / 3 * np.eye(2), dt**2 / 2 * np.eye(2)],
+                               [dt**2 / 2 * np.eye(2), dt * np.eye(2)]])  # fmt: skip
+            x, p = f @ x, f @ p @ f.T + qd
+            r = fix.var_m2 * np.eye(2) + fix.time_sigma_s**2 * (np.outer(x[2:], x[2:]) + p[2:, 2:])
+            s = p[:2, :2] + r
+            gain = p[:, :2] @ np.linalg.inv(s)
+            x = x + gain @ (fix.en_m - x[:2])
+            p = p - gain @ p[:2, :]
+            p = 0.5 * (p + p.T)
+        kf = self.kf
+        kf.x[HORIZONTAL] = x
+        keep = np.array([2, 5])
+        vert = kf.P[np.ix_(keep, keep)].copy()
+        kf.P = np.zeros((6, 6))
+        kf.P[np.ix_(HORIZONTAL, HORIZONTAL)] = p
+        kf.P[np.ix_(keep, keep)] = vert
 
     def note_report(self, gap_s: float, max_gap_s: float) -> None:
         """Count a report that came ``gap_s`` after the previous one toward confirmation: the
@@ -280,10 +345,13 @@ class Track:
     def gate_d2(self, meas: Measurement) -> float:
         """Squared Mahalanobis distance of the measurement's horizontal position from the
         track's prediction to its time (``horizontal_prediction``, the model planning uses)
-        with the report's covariance added. The gate asks whether the aircraft could be there,
-        which is what that model is calibrated for on real traffic (README)."""
+        with the report's covariance added (and its time's error along the velocity). The gate
+        asks whether the aircraft could be there, which is what that model is calibrated for
+        on real traffic (README)."""
         mean, cov = self.horizontal_prediction(meas.t_s)
         cov = cov + meas.pos_cov_m2[:2, :2]
+        if meas.time_sigma_s > 0.0:
+            cov = cov + _jitter_cov(self.kf.x, self.kf.P, meas.time_sigma_s)
         return _mahalanobis2(meas.pos_enu_m[0] - mean[0], meas.pos_enu_m[1] - mean[1], cov)
 
     def predict(self, t_s: float) -> TrackPrediction:

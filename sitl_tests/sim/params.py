@@ -34,7 +34,7 @@ ARDUPILOT_PARAMS = {
     "RTL_ALT": (1500.0, INT32),
     "ADSB_TYPE": (1.0, INT8),
     "AUTO_OPTIONS": (0.0, INT32),
-    "ADSB_LIST_RADIUS": (2000.0, INT32),
+    "ADSB_LIST_RADIUS": (2000.0, INT32),  # traffic beyond (m) is not forwarded, as ArduPilot
     "MIS_TOTAL": (0.0, INT16),
     "FENCE_ENABLE": (0.0, INT8),  # 1 when started with --fence
     "FENCE_AUTOENABLE": (0.0, INT8),
@@ -120,8 +120,11 @@ class Params:
             return [self._value_msg(name)] if name in self.values else []
         if kind == "PARAM_SET" and msg.param_id in self.values:
             name = msg.param_id
-            value = from_wire(msg.param_value, self.types[name], self.bytewise)
-            self.values[name] = value
-            self._apply(name, value)
+            self.set(name, from_wire(msg.param_value, self.types[name], self.bytewise))
             return [self._value_msg(name)]
         return []
+
+    def set(self, name: str, value: float) -> None:
+        """Set a parameter of the table (and the vehicle model's value it stands for)."""
+        self.values[name] = value
+        self._apply(name, value)

@@ -139,6 +139,13 @@ def build_parser(prog: str | None) -> argparse.ArgumentParser:
         default="default",
         help="'zero': no telemetry until requested, like a real ArduCopter link",
     )
+    ap.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="start with this parameter set (the flavour's names, e.g. ADSB_LIST_RADIUS=20000)",
+    )
     ap.add_argument("--log", help="also write the log to this file")
     ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING"))
     return ap
@@ -201,6 +208,15 @@ class Sim:
             self.flavor, self.vehicle, self.server, self.streams, self.telemetry, self.send
         )
         self.params = Params(self.vehicle)
+        for item in args.param:
+            name, _, value = item.partition("=")
+            if name not in self.params.values:
+                raise ValueError(f"--param {item}: no parameter {name!r} in the "
+                                 f"{args.flavor} flavour")  # fmt: skip
+            try:
+                self.params.set(name, float(value))
+            except ValueError:
+                raise ValueError(f"--param {item}: the value must be a number") from None
         if (args.fence or args.fence_change) and self.flavor.name == "ardupilot":
             # The file's fence is on, polygons and the fence items' circles only (as the real
             # ArduCopter tests set it: FENCE_TYPE 4).
@@ -425,7 +441,8 @@ class Sim:
         last = self.adsb_last_sent.get(intr.ident)
         if last is not None and t - last < 1.0 / self.flavor.adsb_max_rate_hz - 1e-6:
             return
-        if np.linalg.norm(intr.pos[:2] - self.vehicle.pos[:2]) > self.flavor.adsb_list_radius_m:
+        radius = self.params.values.get("ADSB_LIST_RADIUS", self.flavor.adsb_list_radius_m)
+        if np.linalg.norm(intr.pos[:2] - self.vehicle.pos[:2]) > radius:
             return
         r = tr.adsb_report(intr, t, self.rng_traffic, self.vehicle.enu_to_lla)
         self.adsb_last_sent[intr.ident] = t

@@ -26,7 +26,14 @@ Reports:
   as ADSB_VEHICLE at their recorded times and with their recorded values (no noise added: the
   recording is real reports), the trajectory moved so that its first report is at
   ``start_enu_m`` / ``start_lla`` and ``start_s`` (``icao``, ``callsign``, ``emitter_type``
-  override the recording's). Its truth is the recorded positions, interpolated.
+  override the recording's). Its truth is the recorded positions, interpolated. Degraded as
+  real feeds degrade (``replay_reports``): ``decimate_s`` (one report every that many seconds
+  at most), ``dropouts`` ([[start_s, duration_s], ...]: no reports then), ``time_jitter_s``
+  (each report sent up to that many seconds before or after its position's time, uniformly),
+  ``position_only`` (no velocity), ``freeze_velocity`` ([from_s, to_s]: the velocity field
+  stuck at its value at from_s), ``barometric_offset_m`` (pressure altitude, altitude_type 0,
+  that many metres above the geometric one); times in the replay's own seconds (0 = its first
+  report); ``seed`` draws the jitter.
 """
 
 from __future__ import annotations
@@ -62,18 +69,25 @@ _KEYS = {
     | {"icao", "callsign", "emitter_type", "flags_dropout", "stale_prob", "kind", "squawk"},
     "mavlink": _MOTION_KEYS | {"sysid", "kind"},
     "replay": {"kind", "recording", "from_s", "to_s", "start_enu_m", "start_lla", "start_s",
-               "icao", "callsign", "emitter_type"},
+               "icao", "callsign", "emitter_type", "decimate_s", "dropouts", "time_jitter_s",
+               "position_only", "freeze_velocity", "barometric_offset_m", "seed"},
 }  # fmt: skip
 
 
 @dataclass
 class ReplayTrack:
-    """A recording placed near home: report times (traffic s), ENU positions (m from home) and
-    reported velocities (ENU m/s, NaN where not reported)."""
+    """A recording placed near home: its truth, the recorded positions (ENU m from home) and
+    velocities (ENU m/s, NaN where not recorded) at their times (traffic s), and the reports to
+    send (``replay_reports``): when (traffic s), which recorded position each carries, and the
+    velocity it claims (NaN: none)."""
 
     times_s: np.ndarray
     pos: np.ndarray
     vel: np.ndarray
+    send_s: np.ndarray
+    index: np.ndarray
+    report_vel: np.ndarray
+    alt_offset_m: float | None = None  # pressure altitude this far above the geometric one
     next_k: int = 0
 
     def state_at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -131,7 +145,7 @@ class Intruder:
         else:
             self.replay.next_k += 1
             k = self.replay.next_k
-            times = self.replay.times_s
+            times = self.replay.send_s
             self.next_report_s = float(times[k]) if k < len(times) else math.inf
         return True
 
@@ -310,6 +324,45 @@ def load_traffic(path: str | Path, lla_to_enu) -> Traffic:
     return Traffic(out, from_takeoff=times_from == "takeoff")
 
 
+def replay_reports(
+    times_s: np.ndarray, vel: np.ndarray, spec: dict, rng: np.random.Generator, where: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The reports of a replayed recording degraded as ``spec`` says (module docstring): send
+    times (s, the recording's own), the index of the recorded position each carries, and the
+    velocity each claims (NaN where it claims none). Raises ValueError naming the key."""
+    t = np.asarray(times_s, float) - float(times_s[0])
+    keep = np.ones(len(t), bool)
+    step = _number(spec, "decimate_s", 0.0, where)
+    if step > 0.0:
+        last = -math.inf
+        for k, tk in enumerate(t):
+            keep[k] = tk - last >= step - 1e-9
+            last = tk if keep[k] else last
+    for j, gap in enumerate(spec.get("dropouts") or []):
+        try:
+            a, dur = (float(x) for x in gap)
+        except (TypeError, ValueError):
+            raise ValueError(f"{where}: 'dropouts'[{j}] must be [start_s, duration_s]") from None
+        keep &= ~((t >= a) & (t < a + dur))
+    index = np.flatnonzero(keep)
+    report_vel = np.array(vel, float)[index]
+    if spec.get("position_only"):
+        report_vel[:] = np.nan
+    frozen = spec.get("freeze_velocity")
+    if frozen is not None:
+        try:
+            a, b = (float(x) for x in frozen)
+        except (TypeError, ValueError):
+            raise ValueError(f"{where}: 'freeze_velocity' must be [from_s, to_s]") from None
+        stuck = (t[index] >= a) & (t[index] < b)
+        if stuck.any():
+            report_vel[stuck] = report_vel[np.argmax(stuck)]
+    jitter = _number(spec, "time_jitter_s", 0.0, where)
+    send = t[index] + (rng.uniform(-jitter, jitter, len(index)) if jitter > 0 else 0.0)
+    order = np.argsort(send, kind="stable")
+    return send[order], index[order], report_vel[order]
+
+
 def _replay_intruder(d: dict, start: np.ndarray, folder: Path, where: str) -> Intruder:
     """A ``replay`` intruder (module docstring): the recording placed at ``start``."""
     if not isinstance(d.get("recording"), str):
@@ -324,7 +377,13 @@ def _replay_intruder(d: dict, start: np.ndarray, folder: Path, where: str) -> In
         raise ValueError(f"{where}: {exc}") from None
     start_s = _number(d, "start_s", 0.0, where)
     times = start_s + rec.t_s
-    replay = ReplayTrack(times, start + rec.enu_m(), rec.vel_enu_mps())
+    rng = np.random.default_rng(int(_number(d, "seed", 0, where)))
+    send, index, report_vel = replay_reports(rec.t_s, rec.vel_enu_mps(), d, rng, where)
+    offset = d.get("barometric_offset_m")
+    replay = ReplayTrack(
+        times, start + rec.enu_m(), rec.vel_enu_mps(), start_s + send, index, report_vel,
+        None if offset is None else _number(d, "barometric_offset_m", 0.0, where, lo=-1e4),
+    )  # fmt: skip
     icao = rec.icao
     if "icao" in d:
         try:
@@ -335,11 +394,12 @@ def _replay_intruder(d: dict, start: np.ndarray, folder: Path, where: str) -> In
         raise ValueError(f"{where}: 'icao' must be 24-bit")
     intruder = Intruder(
         kind="adsb", ident=f"icao:{icao:06X}", pos=replay.pos[0].copy(),
-        vel=np.nan_to_num(replay.vel[0]), start_s=start_s, stop_s=float(times[-1]) + 1e-6,
+        vel=np.nan_to_num(replay.vel[0]), start_s=start_s,
+        stop_s=max(float(times[-1]), *replay.send_s[-1:]) + 1e-6,
         icao=icao, callsign=str(d.get("callsign", rec.callsign))[:8],
         emitter_type=int(_number(d, "emitter_type", rec.emitter_type, where)), replay=replay,
     )  # fmt: skip
-    intruder.next_report_s = start_s
+    intruder.next_report_s = float(replay.send_s[0]) if len(send) else math.inf
     return intruder
 
 
@@ -385,16 +445,20 @@ def adsb_report(intr: Intruder, t_s: float, rng: np.random.Generator, enu_to_lla
     """Field values of one ADSB_VEHICLE report of ``intr`` at ``t_s`` (see module docstring)."""
     if intr.replay is not None:
         # The recorded report just due (``Intruder.report_due`` moved past it), as recorded.
-        k = intr.replay.next_k - 1
-        vel = intr.replay.vel[k]
+        rp = intr.replay
+        k = rp.next_k - 1
+        vel = rp.report_vel[k]
         flags = ADSB_FLAGS_ALL
         if not np.all(np.isfinite(vel[:2])):
             flags &= ~(0x04 | 0x08)  # VALID_HEADING | VALID_VELOCITY
         if not np.isfinite(vel[2]):
             flags &= ~0x80  # VERTICAL_VELOCITY_VALID
-        lla = enu_to_lla(intr.replay.pos[k])
-        return adsb_fields(intr.icao, lla, vel, intr.callsign, intr.emitter_type, flags,
-                           intr.squawk) | {"_t_s": t_s}  # fmt: skip
+        lat, lon, alt = enu_to_lla(rp.pos[rp.index[k]])
+        fields = adsb_fields(intr.icao, (lat, lon, alt + (rp.alt_offset_m or 0.0)), vel,
+                             intr.callsign, intr.emitter_type, flags, intr.squawk)  # fmt: skip
+        if rp.alt_offset_m is not None:
+            fields["altitude_type"] = 0  # pressure (QNH)
+        return fields | {"_t_s": t_s}
     if intr.last_report is not None and rng.random() < intr.stale_prob:
         stale = dict(intr.last_report)
         stale["tslc"] = max(2, int(round(t_s - stale["_t_s"])))

@@ -43,6 +43,21 @@ RECORDINGS = {  # sample -> (kind, emitter type)
     "calibration/sydney": ("calibration", 1),
     "noisy/noisy_landing": ("airliner", 3),
     "noisy/noisy_spoofing": ("airliner", 3),
+    # Added for held-out checks (README, "Calibration that generalises"): OpenSky state vectors
+    # every 5-30 s, as a ground network delivers them.
+    "gliders/alpi_italiane": ("glider", 9),
+    "gliders/alto_adige": ("glider", 9),
+    "gliders/danube_valley": ("glider", 9),
+    "gliders/oxford_cambridge": ("glider", 9),
+    "gliders/sisteron": ("glider", 9),
+    "calibration/nice": ("calibration", 1),
+    "surveys/georeal_fyn_island": ("survey", 1),
+    "surveys/ign_fontainebleau": ("survey", 1),
+    "surveys/liguria": ("survey", 1),
+    "surveys/mecsek_mountains": ("survey", 1),
+    "surveys/pixair_toulouse": ("survey", 1),
+    # A slow patrol aircraft (17-38 m/s at 300 m) of unknown kind: emitter type 0, no category.
+    "surveillance/border_control": ("patrol", 0),
 }
 
 
