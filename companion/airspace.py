@@ -139,12 +139,13 @@ def home_circle(params: FenceParams) -> tuple[Zone, ...]:
 
 
 def zone_record(z: Zone) -> dict:
-    """A zone as the event log keeps it (ENU m): name, kind, and polygon or circle."""
+    """A zone as the event log keeps it (ENU m, full precision): name, kind, and polygon or
+    circle; ``planner.scenario.zone_from_dict`` reads it back exactly."""
     rec: dict = {"name": z.name, "kind": z.kind}
     if z.polygon is not None:
-        rec["polygon"] = np.round(z.polygon, 2).tolist()
+        rec["polygon"] = z.polygon.tolist()
     else:
-        rec["circle"] = {"center": np.round(z.center, 2).tolist(), "radius": z.radius_m}
+        rec["circle"] = {"center": z.center.tolist(), "radius": z.radius_m}
     return rec
 
 

@@ -20,18 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.guidance.events import obstacle_from_record
 from planner.chance import risk_threshold
-from planner.obstacles import ConstantVelocityObstacle
-
-
-def _obstacle(rec: dict) -> ConstantVelocityObstacle:
-    return ConstantVelocityObstacle(
-        np.asarray(rec["state"], float), np.asarray(rec["state_cov"], float), rec["t0_s"],
-        rec.get("accel_psd", 0.0), rec.get("radius", 0.0), name=rec["name"],
-        manoeuvre_sigma_mps=rec.get("manoeuvre_sigma_mps", 0.0),
-        manoeuvre_tau_s=rec.get("manoeuvre_tau_s", 0.0), cov_cap_s=rec.get("cov_cap_s"),
-        mean_stop_s=rec.get("mean_stop_s"),
-    )  # fmt: skip
 
 
 def _belief_at(events: list[dict], track_id: str, t_s: float, delta: float):
@@ -44,7 +34,7 @@ def _belief_at(events: list[dict], track_id: str, t_s: float, delta: float):
         used = plan.get("obstacles_used", [])
         for rec in used:
             if rec["name"] == track_id:
-                obs = _obstacle(rec)
+                obs = obstacle_from_record(rec)
                 means, covs = obs.predict(np.array([t_s - plan["epochs_tried_s"][0]]))
                 alpha = delta / len(used)
                 k = risk_threshold(alpha, plan.get("risk_model", "ellipse"))

@@ -11,6 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from planner.obstacles import ConstantVelocityObstacle, Obstacle
+
 
 class EventLog:
     """JSON-lines record of every plan, check, upload and replan (nothing when path is None)."""
@@ -37,23 +39,55 @@ class EventLog:
             self._file.close()
 
 
+class EventRecordError(ValueError):
+    """A record of the event log that cannot be read back; the message names where."""
+
+
+OBSTACLE_TYPES = ("constant_velocity",)
+"""The obstacle kinds an event log records (``obstacle_record``'s "type"). A new kind is one
+more branch in ``obstacle_record`` and in ``obstacle_from_record``."""
+
+# A constant-velocity obstacle's fields, as its record keeps them (every one: exact rebuild).
+_CV_FIELDS = ("name", "state", "state_cov", "t0_s", "accel_psd", "manoeuvre_sigma_mps",
+              "manoeuvre_tau_s", "cov_cap_s", "mean_stop_s", "radius", "alpha")  # fmt: skip
+_CV_REQUIRED = ("state", "state_cov", "t0_s")
+
+
 def obstacle_records(obstacles: list) -> list[dict]:
-    """The obstacles a decision used, for the event log (planner clock of that decision)."""
-    return [
-        {
-            "name": o.name,
-            "state": o.state,
-            "state_cov": o.state_cov,
-            "t0_s": o.t0_s,
-            "accel_psd": o.accel_psd,
-            "manoeuvre_sigma_mps": o.manoeuvre_sigma_mps,
-            "manoeuvre_tau_s": o.manoeuvre_tau_s,
-            "cov_cap_s": o.cov_cap_s,
-            "mean_stop_s": o.mean_stop_s,
-            "radius": o.radius,
-        }
-        for o in obstacles
-    ]
+    """The obstacles a decision used, for the event log (planner clock of that decision): every
+    field, in full precision, so that ``obstacle_from_record`` rebuilds each exactly."""
+    return [obstacle_record(o) for o in obstacles]
+
+
+def obstacle_record(o: Obstacle) -> dict:
+    """One obstacle as the event log keeps it; "type" says which kind (``OBSTACLE_TYPES``)."""
+    if isinstance(o, ConstantVelocityObstacle):
+        return {"type": "constant_velocity", **{k: getattr(o, k) for k in _CV_FIELDS}}
+    raise TypeError(f"no event record for obstacles of type {type(o).__name__}")
+
+
+def obstacle_from_record(rec: dict, where: str = "obstacle") -> Obstacle:
+    """The obstacle ``obstacle_record`` wrote (JSON-decoded or not); a record without "type"
+    (logs from before it was kept) is a constant-velocity one. Raises EventRecordError naming
+    ``where`` and the field when the record is not one."""
+    if not isinstance(rec, dict):
+        raise EventRecordError(f"{where}: expected an object, got {type(rec).__name__}")
+    kind = rec.get("type", "constant_velocity")
+    if kind == "constant_velocity":
+        missing = [k for k in _CV_REQUIRED if k not in rec]
+        unknown = sorted(set(rec) - {"type", *_CV_FIELDS})
+        if missing or unknown:
+            raise EventRecordError(f"{where}: missing field(s) {missing}, unknown {unknown}")
+        kw = {k: rec[k] for k in _CV_FIELDS if k in rec}
+        try:
+            kw["state"] = np.asarray(kw["state"], float)
+            kw["state_cov"] = np.asarray(kw["state_cov"], float)
+            return ConstantVelocityObstacle(**kw)
+        except (TypeError, ValueError) as exc:
+            raise EventRecordError(f"{where}: {exc}") from None
+    raise EventRecordError(
+        f"{where}.type: unknown obstacle type {kind!r} (known: {OBSTACLE_TYPES})"
+    )
 
 
 def event_json(event: dict) -> str:

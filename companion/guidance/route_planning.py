@@ -23,6 +23,7 @@ from planner.obstacles import ConstantVelocityObstacle
 from planner.risk import RiskChecker
 from planner.rrt import PlannerConfig, plan_alternatives
 from planner.scenario import ScenarioError, build_scenario
+from planner.zones import Zone
 
 
 @dataclass(frozen=True)
@@ -48,15 +49,33 @@ class RoutePlan:
 
 
 @dataclass(frozen=True)
+class CheckedRoute:
+    """What a check was made on, kept so that it can be recorded and audited: the route
+    (``points_enu_m`` (N, 2), ENU m) at ``times_s`` (N,) on the planner clock of
+    ``obstacles``, the risk settings (Delta, model, step s), and the zones with the margin
+    they were kept at (m)."""
+
+    points_enu_m: np.ndarray
+    times_s: np.ndarray
+    obstacles: tuple[ConstantVelocityObstacle, ...]
+    risk_delta: float
+    risk_model: str
+    dt_s: float
+    zones: tuple[Zone, ...]
+    zone_margin_m: float
+
+
+@dataclass(frozen=True)
 class RouteCheck:
     """Result of checking a route: free at every step, the first failing leg, and the Boole
     bound on the per-step probability of a loss of separation (sum over intruders of each one's
-    worst step, see ``risk_bound``)."""
+    worst step, see ``risk_bound``); ``route`` is what was checked."""
 
     free: bool
     bad_leg: int
     risk: float
     obstacles: int
+    route: CheckedRoute
 
 
 def thresholds_for(
@@ -168,10 +187,13 @@ def check_route(
     """Is the route (flown at ``times_s`` on the obstacles' planner clock) clear of every grown
     risk domain at the current allocation alpha_i = Delta / B, and inside the airspace (at its
     check margin)? Exact, as in planning."""
-    pts = np.asarray(points_enu_m, float)[:, :2]
+    pts = np.array(points_enu_m, float)[:, :2]  # copies: the record must not change
+    times_s = np.array(times_s, float)
     airspace = airspace or Airspace()
+    route = CheckedRoute(pts, times_s, tuple(obstacles), cfg.risk_delta, cfg.risk_model,
+                         cfg.check_dt_s, airspace.zones, airspace.check_margin_m)  # fmt: skip
     if (not obstacles and not airspace) or len(pts) < 2:
-        return RouteCheck(True, -1, 0.0, len(obstacles))
+        return RouteCheck(True, -1, 0.0, len(obstacles), route)
     horizon = float(times_s[-1]) + 2.0 * cfg.check_dt_s
     checker = RiskChecker.build(
         obstacles, thresholds_for(obstacles, cfg.risk_delta, cfg.risk_model), cfg.check_dt_s,
@@ -179,9 +201,8 @@ def check_route(
         airspace.zones, airspace.check_margin_m,
     )  # fmt: skip
     free, leg = checker.path_free(pts, times_s)
-    return RouteCheck(
-        free, leg, risk_bound(pts, times_s, obstacles, cfg.check_dt_s), len(obstacles)
-    )
+    risk = risk_bound(pts, times_s, obstacles, cfg.check_dt_s)
+    return RouteCheck(free, leg, risk, len(obstacles), route)
 
 
 def risk_bound(points: np.ndarray, times_s: np.ndarray, obstacles: list, dt_s: float) -> float:
