@@ -19,6 +19,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "track": ("companion.apps.track", "connect and show Kalman tracks of traffic"),
     "companion": ("companion.apps.run", "plan, upload, monitor and replan a mission"),
     "demo": ("companion.apps.demo", "simulated autopilot + traffic + companion, end to end"),
+    "audit": ("companion.apps.audit", "re-check every route an event log says was uploaded"),
 }
 
 

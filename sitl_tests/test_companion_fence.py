@@ -20,6 +20,7 @@ from companion.apps.demo import (
 from companion.apps.run import main as companion_main
 from companion.config import CompanionConfig
 from companion.geodesy import EnuFrame
+from sitl_tests.audit_checks import assert_audited
 from sitl_tests.sim.fence import SimZone
 
 # The shipped `fenced` demo scenario's fence: a wall 400 m north across the straight route,
@@ -44,7 +45,8 @@ def test_a_fenced_flight_goes_round_the_exclusion_zone_with_traffic(tmp_path):
         "fenced", 20.0, 1, CompanionConfig(), tmp_path, max_s=400.0
     )
     assert summary["reached_goal"], summary
-    assert not summary["loss_of_separation"] and summary["unchecked_uploads"] == 0
+    assert not summary["loss_of_separation"]
+    assert_audited(summary["audit"], summary["uploads"], events)
     connected = next(e for e in events if e["event"] == "connected")
     assert len(connected["zones"]) == 2  # read from the vehicle, not given to the companion
     flying = [r["ownship"] for r in truth if r["ownship"]["armed"]]

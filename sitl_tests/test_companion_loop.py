@@ -17,6 +17,7 @@ import pytest
 from companion.apps.demo import DEFAULT_HOME, SCENARIOS, DemoScenario, run_demo
 from companion.config import CompanionConfig
 from companion.geodesy import EnuFrame
+from sitl_tests.audit_checks import assert_audited
 
 SPEEDUP = 20.0
 
@@ -72,7 +73,8 @@ def test_no_traffic_flies_the_checked_mission_to_the_goal(tmp_path):
             client.close()
 
     summary, truth, events, goal = _fly(tmp_path, "empty", on_done=inspect)
-    assert summary["reached_goal"] and summary["unchecked_uploads"] == 0
+    assert summary["reached_goal"], summary
+    assert_audited(summary["audit"], summary["uploads"], events)
     assert summary["uploads"] == 1 and summary["replans"] == 0
     # The mission on the vehicle is the one the planner checked, waypoint for waypoint.
     (upload,) = _uploads(events)
@@ -93,7 +95,7 @@ def test_crossing_intruder_forces_a_replan_and_separation_holds(tmp_path, scenar
     assert summary["reached_goal"]
     radius = summary["protected_radius_m"]
     assert summary["min_separation_m"] and min(summary["min_separation_m"].values()) >= radius
-    assert summary["unchecked_uploads"] == 0
+    assert_audited(summary["audit"], summary["uploads"], events)
     assert all(e["checked"] and e["verified"] for e in _uploads(events))
     assert _auto_deviation_m(truth, events) < 15.0
     replan = next(e for e in events if e["event"] == "replan")
@@ -106,7 +108,7 @@ def test_several_intruders_and_a_mavlink_vehicle(tmp_path):
     assert summary["reached_goal"], summary
     assert set(summary["min_separation_m"]) >= {"icao:4840D6", "icao:7C6DB2", "sysid:7"}
     assert not summary["loss_of_separation"], summary
-    assert summary["unchecked_uploads"] == 0
+    assert_audited(summary["audit"], summary["uploads"], events)
 
 
 def test_lossy_link_and_a_rejected_upload(tmp_path):
@@ -130,7 +132,7 @@ def test_lossy_link_and_a_rejected_upload(tmp_path):
     assert all(f["error"].startswith("mission ") for f in failures), failures
     refused = [f for f in failures if "rejected by the vehicle" in f["error"]]
     assert all("[MAV_MISSION_" in f["error"] for f in refused), refused
-    assert summary["uploads"] >= 1 and summary["unchecked_uploads"] == 0
+    assert_audited(summary["audit"], summary["uploads"], events)
     assert not summary["loss_of_separation"]
     assert _auto_deviation_m(truth, events) < 15.0
     assert (tmp_path / "events.jsonl").read_text().count('"upload_failed"') == len(failures)

@@ -20,6 +20,7 @@ from companion.geodesy import EnuFrame
 from companion.mavlink.mission_client import MissionClient, MissionError, ProtocolTimeouts
 from companion.mavlink.mission_items import build_mission
 from companion.mavlink.verify import mission_differences
+from sitl_tests.audit_checks import assert_audited
 from sitl_tests.conftest import HOME
 
 UPLOADERS = ["pymavlink", "mavsdk"]
@@ -182,7 +183,7 @@ def test_crossing_flight_with_the_mavsdk_uploader(tmp_path):
     assert summary["reached_goal"], summary
     radius = summary["protected_radius_m"]
     assert summary["min_separation_m"] and min(summary["min_separation_m"].values()) >= radius
-    assert summary["unchecked_uploads"] == 0
+    assert_audited(summary["audit"], summary["uploads"], events)
     uploads = [e for e in events if e["event"] == "upload"]
     assert uploads and all(e["checked"] and e["verified"] for e in uploads)
     # Every mission went up through MAVSDK: the sim's second client (the pymavlink link

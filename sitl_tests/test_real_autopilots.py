@@ -24,11 +24,13 @@ import pytest
 from companion.apps.demo import DemoScenario, run_demo
 from companion.config import CompanionConfig
 from companion.geodesy import EnuFrame
+from companion.guidance.audit import audit_file
 from companion.mavlink.link import MavLink, mavlink
 from companion.mavlink.mission_client import MissionClient
 from companion.mavlink.mission_items import build_mission
 from companion.mavlink.vehicle import Vehicle, VehicleCommandError
 from companion.mavlink.verify import mission_differences
+from sitl_tests.audit_checks import assert_audited
 from sitl_tests.relay import Relay
 from sitl_tests.sim import autopilots
 
@@ -220,7 +222,7 @@ def _parked_traffic(tmp_path: Path) -> str:
 
 def _check_flight(summary: dict, truth: list[dict], events: list[dict]) -> None:
     assert summary["reached_goal"], summary
-    assert summary["unchecked_uploads"] == 0
+    assert_audited(summary["audit"], summary["uploads"], events)
     assert summary["min_separation_m"], "no intruder in the truth file"
     assert min(summary["min_separation_m"].values()) >= summary["protected_radius_m"], summary
     assert all(e["checked"] and e["verified"] for e in events if e["event"] == "upload")
@@ -316,5 +318,8 @@ def test_companion_starts_and_flies_through_30_percent_loss_each_way(tmp_path):
         s.stop()
     print(f"connected through 30 % loss in {connect_s:.1f} s; dropped {relay.dropped}")
     assert connect_s < 30.0
-    assert stats.reached_goal and stats.unchecked_uploads == 0
+    assert stats.reached_goal
+    log = tmp_path / "events.jsonl"
+    audit = audit_file(log).summary()  # this flight's log: the only one in the file
+    assert_audited(audit, stats.uploads, [json.loads(line) for line in log.open()])
     assert relay.dropped["up"] > 20 and relay.dropped["down"] > 100

@@ -164,7 +164,8 @@ def test_guided_takeoff_enters_the_mission_mode_once_off_the_ground():
     s, _ = decide(s, observe(12.0, vehicle()), ctx)
     s, _ = answer(s, ctx, 12.0, vehicle())
     s, acts = answer(s, ctx, 12.0, vehicle(armed=True))
-    assert s.phase is Phase.TAKEOFF and acts == [] or s.phase is Phase.TAKEOFF
+    assert s.phase is Phase.TAKEOFF and io(acts) == []  # climbing: nothing more to ask yet
+    assert [a.event for a in acts if isinstance(a, Record)] == ["takeoff"]
     climbing = vehicle((0.0, 0.0, 5.0), "GUIDED", armed=True, on_ground=False)
     s, acts = decide(s, observe(14.0, climbing), ctx)
     first = s.mission.items[1].seq

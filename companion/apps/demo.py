@@ -3,7 +3,8 @@
 Starts ``python -m sitl_tests.sim`` (its own process, on a free loopback port) with a traffic
 scenario and its ground-truth file, runs the companion against it over UDP with ``fly`` on, and
 when the vehicle is at the goal (or the time is up) prints and writes a summary whose separations
-come from the sim's truth file, not from the companion's belief.
+come from the sim's truth file, not from the companion's belief, with the audit of every upload
+from the flight's event log (``companion.guidance.audit``).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import numpy as np
 
 from companion.apps.demo_plot import plot_demo
 from companion.config import CompanionConfig, ConfigError, load_config
+from companion.guidance.audit import AuditReport, audit_file
 from companion.guidance.machine import Stats
 from companion.guidance.runner import Companion
 from companion.mavlink.link import MavLink
@@ -133,9 +135,10 @@ def summarize(
     stats: Stats,
     goal_enu: np.ndarray,
     cfg: CompanionConfig,
-    events: list[dict],
+    audit: AuditReport,
 ) -> dict:
-    """The demo summary, separations and flight time from the sim's truth (ENU m, sim s)."""
+    """The demo summary, separations and flight time from the sim's truth (ENU m, sim s), and
+    the audit of the uploads (``companion.guidance.audit``, from the event log)."""
     radius = cfg.planning.protected_radius_m
     own = np.array([r["ownship"]["enu_m"][:2] for r in truth])
     t = np.array([r["t_sim_s"] for r in truth])
@@ -158,10 +161,7 @@ def summarize(
         "replans": stats.replans,
         "replan_latency_ms": [round(x, 1) for x in stats.replan_latency_ms],
         "uploads": stats.uploads,
-        "unchecked_uploads": sum(
-            1 for e in events if e["event"] == "upload" and not e.get("checked")
-        )
-        + stats.unchecked_uploads,
+        "audit": audit.summary(),
         "protected_radius_m": radius,
         "min_separation_m": {k: round(v, 1) for k, v in sorted(seps.items())},
         "loss_of_separation": any(v < radius for v in seps.values()),
@@ -212,6 +212,8 @@ def run_demo(
         ),
     )
     goal = tuple(sc.goal_enu_m)  # east, north of the vehicle's home
+    log_path = Path(cfg.loop.event_log)
+    first_line = _line_count(log_path) + 1  # the log may hold earlier flights: audit this one
     if autopilot == "sim":
         stats, events = _fly_sim(sc, traffic, truth_path, speedup, seed, cfg, workdir, faults,
                                  rerequest_s, on_done, lockstep, goal, pace)  # fmt: skip
@@ -220,7 +222,15 @@ def run_demo(
                                   seed, cfg, workdir, goal, sc.fence)  # fmt: skip
     truth = read_truth(truth_path)
     goal = np.asarray(sc.goal_enu_m)
-    return summarize(truth, stats, goal, cfg, events), truth, events, goal
+    audit = audit_file(log_path, first_line)
+    return summarize(truth, stats, goal, cfg, audit), truth, events, goal
+
+
+def _line_count(path: Path) -> int:
+    if not path.exists():
+        return 0
+    with path.open() as f:
+        return sum(1 for _ in f)
 
 
 def _fly_sim(sc, traffic, truth_path, speedup, seed, cfg, workdir, faults, rerequest_s, on_done,
@@ -386,10 +396,13 @@ def main(argv: list[str] | None = None, prog: str | None = None, command: str | 
         f"reached goal: {summary['reached_goal']}, flight time "
         f"{summary['flight_time_s'] or float('nan'):.1f} s (sim)"
     )
+    audit = summary["audit"]
     print(
         f"replans: {summary['replans']} (latency ms: {summary['replan_latency_ms']}), uploads: "
-        f"{summary['uploads']}, unchecked uploads: {summary['unchecked_uploads']}"
+        f"{summary['uploads']}, audited: {audit['passed']} passed, {audit['failed']} failed"
     )
+    for failure in audit["failures"]:
+        print(f"AUDIT FAILED: {failure}")
     for tid, d in summary["min_separation_m"].items():
         flag = "LOSS OF SEPARATION" if d < summary["protected_radius_m"] else "ok"
         print(
@@ -401,4 +414,5 @@ def main(argv: list[str] | None = None, prog: str | None = None, command: str | 
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2) + "\n")
         print(f"summary: {args.json}")
-    return 0 if summary["reached_goal"] and not summary["loss_of_separation"] else 1
+    ok = summary["reached_goal"] and not summary["loss_of_separation"] and not audit["failed"]
+    return 0 if ok else 1

@@ -120,6 +120,8 @@ def main(argv: list[str] | None = None, prog: str | None = None, command: str | 
         return 1
     print(
         f"goal reached: {stats.reached_goal}; plans {stats.plans}, replans {stats.replans}, "
-        f"uploads {stats.uploads}, unchecked uploads {stats.unchecked_uploads}"
+        f"uploads {stats.uploads}"
     )
+    if cfg.loop.event_log:
+        print(f"audit the uploads: ccrrt audit {cfg.loop.event_log}")
     return 0 if stats.reached_goal else 1

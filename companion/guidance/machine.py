@@ -174,11 +174,13 @@ class Plan:
 
 @dataclass(frozen=True)
 class Upload:
-    """Upload ``mission``, verify it by download; ``check`` passed in the same decision."""
+    """Upload ``mission``, verify it by download; ``check`` passed in the same decision, on
+    the planner clock whose t = 0 is vehicle time ``epoch_s``."""
 
     kind: str
     mission: Mission
     check: RouteCheck
+    epoch_s: float
 
 
 @dataclass(frozen=True)
@@ -243,7 +245,6 @@ class Stats:
     plans: int = 0
     replans: int = 0
     uploads: int = 0
-    unchecked_uploads: int = 0
     upload_failures: int = 0
     no_path: int = 0
     replan_latency_ms: tuple[float, ...] = ()
@@ -582,7 +583,7 @@ class _Decision:
             self.record("check", kind=f"{cand.kind} retry", free=False, risk=check.risk)
             return
         self.set(candidate=replace(cand, attempts=cand.attempts + 1))
-        self.act(Upload(cand.kind, cand.mission, check))
+        self.act(Upload(cand.kind, cand.mission, check, self.obs.t_s))
 
     def on_upload(self, a: Upload, r: Result) -> None:
         cand = self.state.candidate

@@ -46,6 +46,7 @@ from companion.airspace import (
 )
 from companion.config import CompanionConfig
 from companion.geodesy import EnuFrame
+from companion.guidance.audit import upload_record
 from companion.guidance.events import EventLog, obstacle_records
 from companion.guidance.executor import PlanExecutor, make_executor
 from companion.guidance.machine import (
@@ -123,7 +124,6 @@ class Companion:
         self.frame: EnuFrame | None = None
         self.ctx: Context | None = None
         self.state: LoopState = initial_state()
-        self.unchecked_uploads = 0
         self._stop = False
         self._wake = threading.Condition()
         self._woken = False
@@ -138,7 +138,7 @@ class Companion:
 
     @property
     def stats(self) -> Stats:
-        return replace(self.state.stats, unchecked_uploads=self.unchecked_uploads)
+        return self.state.stats
 
     # ------------------------------------------------------------------------- connecting
 
@@ -464,11 +464,19 @@ class Companion:
         return Result(a, route.feasible, route.reason, route, self.tb.monotonic())
 
     def _upload(self, a: Upload) -> Result:
-        """One upload attempt and its verification by download."""
-        if not a.check.free:
-            self.unchecked_uploads += 1  # never reached: decide uploads only checked missions
-            raise RuntimeError("refusing to upload a mission that failed its risk check")
+        """One upload attempt and its verification by download. The guard: a mission whose
+        check did not pass is never sent (``decide`` asks for none; were it to, the refusal
+        is an "upload_refused" event and a failed result, and the decisions go on from it)."""
         mission = a.mission
+        if not a.check.free:
+            why = f"its route failed the risk check on leg {a.check.bad_leg}"
+            log.error("refusing to upload mission %d: %s", mission.mission_id, why)
+            self.events.record("upload_refused", kind=a.kind, mission_id=mission.mission_id,
+                               reason=why, risk=a.check.risk)  # fmt: skip
+            return Result(a, False, f"refused: {why}", mono_s=self.tb.monotonic())
+        # What the audit needs of what is sent (companion.guidance.audit), for either outcome.
+        audit = upload_record(mission, a.check.route, a.epoch_s, self.vehicle.flavor,
+                              self.ctx.home_lla)  # fmt: skip
         t0 = self.tb.monotonic()
         try:
             report = self.missions.upload(
@@ -487,7 +495,8 @@ class Companion:
                     "verify", "the vehicle holds a different mission: " + "; ".join(diffs[:6])
                 )
         except MissionError as exc:
-            self.events.record("upload_failed", mission_id=mission.mission_id, error=str(exc))
+            self.events.record("upload_failed", kind=a.kind, mission_id=mission.mission_id,
+                               error=str(exc), **audit)  # fmt: skip
             log.warning("upload of mission %d failed: %s", mission.mission_id, exc)
             return Result(a, False, str(exc), mono_s=self.tb.monotonic())
         self.events.record(
@@ -503,6 +512,7 @@ class Companion:
             rerequests=report.rerequests,
             verified=True,
             path_enu_m=mission.path_enu_m,
+            **audit,
         )
         log.info(
             "vehicle holds mission %d (%d items, verified by download, %.0f ms)",
