@@ -50,6 +50,9 @@ def test_the_wheel_holds_the_product_and_its_data_and_no_tests(installed):
     wheel, _ = installed
     names = zipfile.ZipFile(wheel).namelist()
     assert "sitl_tests/sim/scenarios/demo_crossing.json" in names
+    models = "sitl_tests/sim/encounters/models/"
+    assert {models + f for f in ("uncor_1200only_rotorcraft_v1p2.txt", "LICENSE", "NOTICE",
+                                 "uncor_1200exclude_fwse_v1p2.txt")} <= set(names)  # fmt: skip
     assert "companion/cli.py" in names and "planner/rrt.py" in names
     assert not [n for n in names if Path(n).name.startswith(("test_", "conftest"))]
     assert not [n for n in names if n.startswith("tests/")]
