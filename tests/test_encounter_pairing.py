@@ -146,3 +146,21 @@ def test_the_weights_make_the_drawn_set_stand_for_the_nominal_one():
     # |HMD|: nominal uniform on [0, 2000 ft] (mean 1000 ft), drawn mostly below 500 ft.
     m_hmd, se_hmd = mean_and_se(enc[:, 0], enc[:, 4])
     assert abs(m_hmd - 1000 * FT_M) < 4 * se_hmd and np.mean(enc[:, 4]) < 700 * FT_M
+
+
+def test_a_bad_spec_or_ownship_is_refused_with_what_is_wrong():
+    with pytest.raises(ValueError, match="must increase"):
+        PiecewiseUniform((0.0, 100.0, 50.0), (1.0, 1.0))
+    with pytest.raises(ValueError, match="positive mass"):
+        PiecewiseUniform((0.0, 100.0), (0.0,))
+    with pytest.raises(ValueError, match="take-off"):
+        PairingSpec(t_cpa_s=(-5.0, 10.0))
+    with pytest.raises(ValueError, match="layer_mix"):
+        PairingSpec(layer_mix=1.0)
+    with pytest.raises(ValueError, match="t_cpa_s"):
+        sample_encounter(0, ownship=lambda t: np.zeros((len(np.atleast_1d(t)), 3)))
+    with pytest.raises(ValueError, match="encounter id"):
+        sample_encounter(-1)
+    hover = sample_encounter(0, ownship=lambda t: np.tile([0.0, 0.0, 30.0], (len(t), 1)),
+                             spec=PairingSpec(t_cpa_s=(20.0, 40.0)))  # fmt: skip
+    assert 20.0 <= hover.target.t_s <= 40.0 and hover.realised.hmd_m <= hover.target.hmd_m + 1e-6

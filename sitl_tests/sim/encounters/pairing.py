@@ -162,8 +162,9 @@ class PairingSpec:
             raise ValueError("pairing: lead_s must be >= 1 and trail_s >= 0 (whole seconds)")
         if not 0.0 <= self.layer_mix < 1.0:
             raise ValueError("pairing: layer_mix must be in [0, 1)")
-        if self.t_cpa_s is not None and not self.t_cpa_s[0] <= self.t_cpa_s[1]:
-            raise ValueError(f"pairing: t_cpa_s {self.t_cpa_s} must be (earliest, latest)")
+        if self.t_cpa_s is not None and not 0.0 <= self.t_cpa_s[0] <= self.t_cpa_s[1]:
+            raise ValueError(f"pairing: t_cpa_s {self.t_cpa_s} must be (earliest, latest), "
+                             "from the take-off at 0 on")  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -178,7 +178,7 @@ def _percentile_bins(counts: np.ndarray) -> tuple[int, int]:
 
 
 @dataclass(frozen=True)
-class Intruder:
+class SampledIntruder:
     """A model sample that passed the checks, its trajectory, and how many draws it took."""
 
     seq: Sequence
@@ -209,7 +209,7 @@ def altitude_ok(model: EncounterModel, up_m: np.ndarray) -> bool:
 def sample_intruder(model: EncounterModel, rng: np.random.Generator, duration_s: int,
                     preset: dict[str, int] | None = None, check_altitude: bool = True,
                     boost: Boost | None = None,
-                    max_draws: int = 10_000) -> Intruder:  # fmt: skip
+                    max_draws: int = 10_000) -> SampledIntruder:  # fmt: skip
     """Draw samples and fly them until one passes the checks (module docstring); ``preset``
     and ``boost`` as ``sample_sequence``'s."""
     for draw in range(1, max_draws + 1):
@@ -222,7 +222,7 @@ def sample_intruder(model: EncounterModel, rng: np.random.Generator, duration_s:
             continue
         if check_altitude and not altitude_ok(model, track.pos_enu_m[:, 2]):
             continue
-        return Intruder(seq, track, draw)
+        return SampledIntruder(seq, track, draw)
     raise RuntimeError(f"{model.name}: no sample passed the checks in {max_draws} draws")
 
 
