@@ -36,9 +36,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # tests/ is not installed
 
-from campaign import CLIMB_S, CRUISE, fly  # noqa: E402
+from campaign import CLIMB_S, CRUISE, GOAL, fly  # noqa: E402
 
 from companion.config import CompanionConfig  # noqa: E402
+from sitl_tests.sim.encounters.pairing import StraightMission  # noqa: E402
+from sitl_tests.sim.encounters.recorded import place_recording  # noqa: E402
 from sitl_tests.sim.recording import Recording, load_recording  # noqa: E402
 
 DATA = Path(__file__).resolve().parent.parent / "tests" / "data" / "adsb"
@@ -47,6 +49,7 @@ DROPOUT_S = 25.0
 # A user who flies near manned traffic raises ArduPilot's ADSB_LIST_RADIUS (2 km by default):
 # the recordings' aircraft fly at up to 100 m/s.
 SIM_PARAMS = ("ADSB_LIST_RADIUS=20000",)
+MISSION = StraightMission(alt_m=30.0, north_m=GOAL[1], speed_mps=CRUISE, climb_s=CLIMB_S)
 
 DEGRADATIONS: dict[str, dict] = {
     "as recorded": {},
@@ -62,60 +65,20 @@ DEGRADATIONS: dict[str, dict] = {
 }
 
 
-def meeting_row(rec: Recording, meet_s: float, rng: np.random.Generator) -> int | None:
-    """A report of the recording to meet at: moving (over 3 m/s), with ``meet_s`` of the
-    recording before it and AFTER_S after it, and no gap over 30 s in that window."""
-    t = rec.t_s
-    ok = []
-    for k in range(len(rec)):
-        lo, hi = t[k] - meet_s, t[k] + AFTER_S
-        if lo < t[0] or hi > t[-1]:
-            continue
-        inside = (t >= lo) & (t <= hi)
-        if np.max(np.diff(t[inside]), initial=0.0) > 30.0:
-            continue
-        if not np.nan_to_num(rec.gs_mps[k]) > 3.0:
-            continue
-        ok.append(k)
-    return int(rng.choice(ok)) if ok else None
-
-
-def encounter(rec: Recording, spec: dict, rng: np.random.Generator) -> dict | None:
-    """The traffic file of one encounter (module docstring), and what the bench needs to
-    score it, or None when the recording has no window to meet at."""
-    y = float(rng.uniform(300.0, 500.0))
-    meet_s = CLIMB_S + y / CRUISE
-    k = meeting_row(rec, meet_s, rng)
-    if k is None:
-        return None
-    from_s = float(rec.t_s[k] - meet_s)
-    win = rec.window(from_s, float(rec.t_s[k]) + AFTER_S)
-    at = int(np.argmin(np.abs(win.t_s - meet_s)))
-    enu = win.enu_m()
-    start = np.array([0.0, y, 30.0]) - enu[at]
-    entry = {
-        "kind": "replay",
-        "recording": str(DATA / f"{rec.name}.json.gz"),
-        "from_s": from_s,
-        "to_s": float(rec.t_s[k]) + AFTER_S,
-        "start_enu_m": [float(x) for x in start],
-        "start_s": 0.0,
-        **{key: v for key, v in spec.items() if key != "dropouts"},
-    }
-    if spec.get("dropouts") == "before the meeting":
-        entry["dropouts"] = [[meet_s - 10.0 - DROPOUT_S, DROPOUT_S]]
-    return {
-        "traffic": {"times_from": "takeoff", "intruders": [entry]},
-        "track": f"icao:{rec.icao:06X}",
-        "meet_s": meet_s,
-    }
+def encounter(rec: Recording, spec: dict, rng: np.random.Generator):
+    """One encounter (module docstring) of ``rec`` degraded as ``spec`` says, or None."""
+    keys = {k: v for k, v in spec.items() if k != "dropouts"}
+    dropout = DROPOUT_S if spec.get("dropouts") == "before the meeting" else None
+    north = float(rng.uniform(300.0, 500.0))
+    return place_recording(rec, DATA / f"{rec.name}.json.gz", north, rng, MISSION, AFTER_S,
+                           dropout, **keys)  # fmt: skip
 
 
 def score(enc: dict, run: dict) -> dict:
     """Confirmation (s after the first report heard, reports that made the track by then) and
     whether it came before the closest approach."""
-    conf = run["confirmed"].get(enc["track"])
-    closest = run["closest_t_s"].get(enc["track"])
+    conf = run["confirmed"].get(enc.track_id)
+    closest = run["closest_t_s"].get(enc.track_id)
     if conf is None:
         return {"confirmed": False, "after_s": None, "reports": None, "invisible": True}
     return {
@@ -150,10 +113,10 @@ def main() -> int:
             if enc is None:
                 print(f"  {name:15s} {rec.name}: no window to meet at", flush=True)
                 continue
-            run = fly(enc["traffic"], 0, cfg, args.max_s, SIM_PARAMS)
+            run = fly(enc.traffic, 0, cfg, args.max_s, SIM_PARAMS)
             r = {"recording": rec.name, **run, **score(enc, run)}
             runs[name].append(r)
-            sep = r["min_sep_by_id_m"].get(enc["track"], float("inf"))
+            sep = r["min_sep_by_id_m"].get(enc.track_id, float("inf"))
             after = "-" if r["after_s"] is None else f"{r['after_s']:.1f}"
             print(
                 f"  {name:15s} {rec.name:32s} reached {r['reached']!s:5} "
