@@ -26,12 +26,20 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.apps.demo import DEFAULT_HOME, start_sim
-from companion.config import CompanionConfig, PlanningConfig
-from companion.geodesy import EnuFrame
-from companion.guidance.events import event_json
-from companion.guidance.runner import Companion
-from planner.chance import RISK_MODELS
+# The plain pymavlink test client (sitl_tests/mav_client.py) is not installed with the package:
+# it is read from the checkout, as `python bench/replan_bench.py` is run from one.
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from companion.apps.demo import DEFAULT_HOME, start_sim  # noqa: E402
+from companion.config import CompanionConfig, PlanningConfig  # noqa: E402
+from companion.geodesy import EnuFrame  # noqa: E402
+from companion.guidance.events import event_json  # noqa: E402
+from companion.guidance.runner import Companion  # noqa: E402
+from companion.mavlink.link import MavLink  # noqa: E402
+from companion.mavlink.mission_client import MissionClient  # noqa: E402
+from companion.mavlink.mission_items import build_mission  # noqa: E402
+from planner.chance import RISK_MODELS  # noqa: E402
+from sitl_tests.mav_client import Client, waypoint_items  # noqa: E402
 
 CRUISE_MPS = 10.0
 TAKEOFF_S = 14.0
@@ -127,11 +135,6 @@ def replan_latencies(
 
 
 def upload_times(n_uploads: int, workdir: Path) -> tuple[list[float], list[float]]:
-    from companion.mavlink.link import MavLink
-    from companion.mavlink.mission_client import MissionClient
-    from companion.mavlink.mission_items import build_mission
-    from sitl_tests.mav_client import Client, waypoint_items
-
     home = ",".join(str(x) for x in DEFAULT_HOME)
     sim, port = start_sim(["--flavor", "ardupilot", f"--home={home}"], workdir)
     ours, ref = [], []

@@ -49,3 +49,22 @@ def test_bad_configuration_names_the_key(tmp_path, text, key):
 def test_bad_goal_exits_2(capsys):
     assert main(["--connect", "udpout:127.0.0.1:9", "--goal", "1,2"]) == 2
     assert "LAT,LON,ALT" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "autopilot, variable",
+    [("ardupilot-sitl", "CCRRT_ARDUPILOT_SITL"), ("px4-sitl", "CCRRT_PX4_SITL")],
+)
+def test_demo_without_the_autopilots_variable_says_so_in_one_line_and_exits_2(
+    tmp_path, monkeypatch, capsys, autopilot, variable
+):
+    from companion.apps.demo import main as demo_main
+
+    monkeypatch.delenv(variable, raising=False)
+    status = demo_main(["--autopilot", autopilot, "--headless", "--workdir", str(tmp_path / "w")])
+    assert status == 2
+    out = capsys.readouterr()
+    lines = out.err.strip().splitlines()
+    assert len(lines) == 1, out.err
+    assert variable in lines[0] and "is not set" in lines[0] and "README.md" in lines[0]
+    assert "Traceback" not in out.err and not (tmp_path / "w").exists()  # nothing started

@@ -27,6 +27,7 @@ from companion.config import CompanionConfig, ConfigError, load_config
 from companion.guidance.machine import Stats
 from companion.guidance.runner import Companion
 from companion.mavlink.link import MavLink
+from sitl_tests.sim.autopilots import AutopilotUnavailable, autopilot_build
 from sitl_tests.sim.lockstep import LockstepTimebase
 
 log = logging.getLogger(__name__)
@@ -364,7 +365,9 @@ def main(argv: list[str] | None = None, prog: str | None = None, command: str | 
     )
     try:
         cfg = load_config(args.config)
-    except ConfigError as exc:
+        if args.autopilot != "sim":
+            autopilot_build(args.autopilot.removesuffix("-sitl"))
+    except (ConfigError, AutopilotUnavailable) as exc:
         print(f"{p.prog}: {exc}", file=sys.stderr)
         return 2
     workdir = Path(args.workdir)

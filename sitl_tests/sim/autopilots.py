@@ -33,17 +33,24 @@ PX4_ENV = "CCRRT_PX4_SITL"
 DEFAULT_HOME = (-35.363261, 149.165230, 584.0)
 
 
+HOW_TO = 'README.md, "The real autopilots", says where to get it'
+
+
 class AutopilotUnavailable(RuntimeError):
-    """The environment does not say where the autopilot's build is (or it is not there)."""
+    """The environment does not say where the autopilot's build is (or it is not there); the
+    message is one line naming the variable to set and where the README explains it."""
 
 
 def ardupilot_binary() -> Path:
     """The ArduCopter SITL binary named by ``CCRRT_ARDUPILOT_SITL``."""
     path = os.environ.get(ARDUPILOT_ENV)
     if not path:
-        raise AutopilotUnavailable(f"{ARDUPILOT_ENV} is not set (the arducopter SITL binary)")
+        raise AutopilotUnavailable(
+            f"{ARDUPILOT_ENV} is not set: set it to an ArduCopter SITL build's arducopter "
+            f"binary ({HOW_TO})"
+        )
     if not Path(path).is_file():
-        raise AutopilotUnavailable(f"{ARDUPILOT_ENV}={path} is not a file")
+        raise AutopilotUnavailable(f"{ARDUPILOT_ENV}={path} is not a file ({HOW_TO})")
     return Path(path)
 
 
@@ -51,10 +58,18 @@ def px4_folder() -> Path:
     """The PX4 SITL folder named by ``CCRRT_PX4_SITL`` (``bin/px4``, ``etc/``)."""
     path = os.environ.get(PX4_ENV)
     if not path:
-        raise AutopilotUnavailable(f"{PX4_ENV} is not set (the PX4 SITL folder)")
+        raise AutopilotUnavailable(
+            f"{PX4_ENV} is not set: set it to a PX4 SITL build's folder (with bin/px4 and "
+            f"etc/) ({HOW_TO})"
+        )
     if not (Path(path) / "bin" / "px4").is_file():
-        raise AutopilotUnavailable(f"{PX4_ENV}={path} has no bin/px4")
+        raise AutopilotUnavailable(f"{PX4_ENV}={path} has no bin/px4 ({HOW_TO})")
     return Path(path)
+
+
+def autopilot_build(flavor: str) -> Path:
+    """``ardupilot_binary()`` or ``px4_folder()`` by flavor name (AutopilotUnavailable)."""
+    return ardupilot_binary() if flavor == "ardupilot" else px4_folder()
 
 
 def _port_free(port: int, kind: int = socket.SOCK_STREAM) -> bool:
