@@ -32,7 +32,6 @@ os.environ["MAVLINK20"] = "1"  # before pymavlink.mavutil is imported: speak MAV
 
 import hashlib
 import logging
-import math
 import threading
 from collections import deque
 from collections.abc import Callable, Iterable
@@ -295,7 +294,6 @@ class MavLink:
         self.autopilot: AutopilotInfo | None = None
         self.autopilot_alive = False
         self._last_autopilot_hb_mono = -1.0
-        self._last_clock_sample = -math.inf
         self._next_heartbeat_mono = 0.0
 
     # ----------------------------------------------------------------- lifecycle
@@ -530,10 +528,7 @@ class MavLink:
         ap = self.autopilot
         if ap is not None and src == (ap.sysid, ap.compid):
             boot_ms = getattr(msg, "time_boot_ms", None)
-            # A clock sample every 20 ms is plenty (PX4's onboard link carries over 1000
-            # stamped messages a second at 5x; a fit per message would starve the thread).
-            if isinstance(boot_ms, int) and now - self._last_clock_sample >= 0.02:
-                self._last_clock_sample = now
+            if isinstance(boot_ms, int):  # the clock keeps one sample per 20 ms (clock.py)
                 self.clock.observe_boot_ms(boot_ms, now)
             if mtype == "SYSTEM_TIME":
                 self.clock.observe_system_time(msg.time_unix_usec, msg.time_boot_ms)
