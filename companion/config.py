@@ -305,6 +305,11 @@ class PlanningConfig:
     read_fence: bool = True
     """Download the vehicle's fence (mission type FENCE), its fence parameters and rally points
     at start and plan inside the fence."""
+    start_reads_s: float = 5.0
+    """The one deadline (timebase s from HOME_POSITION) of the start's reads of the fence, the
+    fence parameters and the rally points, made side by side while the first route is planned;
+    what has not arrived by then is reported and left out, and the vehicle is not armed before
+    (runner, "the start's optional reads")."""
     fence_refresh_s: float | None = 10.0
     """Vehicle seconds between re-reads of the vehicle's FENCE mission in flight (a fence
     changed by a ground station applies from the next check); 0 (or None): read once, at
@@ -597,6 +602,7 @@ def _validate_loop_sections(cfg: CompanionConfig, where: str) -> None:
     positive["loop.retry_pause_s"] = loop.retry_pause_s
     positive["loop.takeoff_timeout_s"] = loop.takeoff_timeout_s
     positive["loop.connect_timeout_s"] = loop.connect_timeout_s
+    positive["planning.start_reads_s"] = planning.start_reads_s
     if planning.work_rate_hz is not None:
         positive["planning.work_rate_hz"] = planning.work_rate_hz
     if planning.committed_horizon_s is not None:

@@ -45,8 +45,8 @@ def test_a_fenced_flight_goes_round_the_exclusion_zone_with_traffic(tmp_path):
     )
     assert summary["reached_goal"], summary
     assert not summary["loss_of_separation"] and summary["unchecked_uploads"] == 0
-    connected = next(e for e in events if e["event"] == "connected")
-    assert len(connected["zones"]) == 2  # read from the vehicle, not given to the companion
+    airspace = next(e for e in events if e["event"] == "airspace")
+    assert len(airspace["zones"]) == 2  # read from the vehicle, not given to the companion
     flying = [r["ownship"] for r in truth if r["ownship"]["armed"]]
     assert not any(o["fence_breach"] for o in flying)
     assert "fence breached" not in (tmp_path / "sim.log").read_text()
@@ -117,8 +117,8 @@ def test_no_route_with_rally_flies_to_the_vehicles_rally_point_and_holds_there(t
     sc = DemoScenario(str(traffic), goal, "ardupilot", fence=str(fence))
     summary, truth, events, _ = run_demo(sc, 20.0, 1, cfg, tmp_path, max_s=150.0)
     assert not summary["reached_goal"]
-    connected = next(e for e in events if e["event"] == "connected")
-    assert np.allclose(connected["rally_enu_m"], rally, atol=0.5)
+    airspace = next(e for e in events if e["event"] == "airspace")
+    assert np.allclose(airspace["rally_enu_m"], rally, atol=0.5)
     no_path = [e for e in events if e["event"] == "no_path"]
     assert no_path and all(e["action"] == "rally" for e in no_path)
     assert np.allclose(no_path[-1]["hold_point_enu_m"], rally[1], atol=0.5)

@@ -272,10 +272,10 @@ def test_a_fenced_flight_keeps_out_of_the_exclusion_zone(tmp_path, flavor):
         autopilot=f"{flavor}-sitl",
     )  # fmt: skip
     _check_flight(summary, truth, events)
-    connected = next(e for e in events if e["event"] == "connected")
-    assert len(connected["zones"]) == 1  # read back from the autopilot
-    assert np.allclose(connected["rally_enu_m"], rally, atol=0.5), connected["rally_enu_m"]
-    assert connected["alt_max_rel_m"] == pytest.approx(100.0)  # FENCE_ALT_MAX / GF_MAX_VER_DIST
+    airspace = next(e for e in events if e["event"] == "airspace")
+    assert len(airspace["zones"]) == 1  # read back from the autopilot
+    assert np.allclose(airspace["rally_enu_m"], rally, atol=0.5), airspace["rally_enu_m"]
+    assert airspace["alt_max_rel_m"] == pytest.approx(100.0)  # FENCE_ALT_MAX / GF_MAX_VER_DIST
     texts = [t for r in truth for t in r.get("statustext", [])]
     # ArduCopter says "PreArm: Fence enabled, need position estimate" until its EKF has a
     # position (the companion's arming is retried); a breach would say "breach".

@@ -97,9 +97,9 @@ def plot_demo(
         if e["event"] == "replan":
             q = np.asarray(e["replan_point_enu_m"])
             ax.plot(*q, "s", color="gray", ms=5, label=None)
-    connected = next((e for e in events if e["event"] == "connected"), {})
+    airspace = next((e for e in events if e["event"] == "airspace"), {})
     labelled: set[str] = set()
-    for z in connected.get("zones", []):
+    for z in airspace.get("zones", []):
         label = None if z["kind"] in labelled else f"fence: {z['kind']} zone (the vehicle's)"
         labelled.add(z["kind"])
         if "polygon" in z:

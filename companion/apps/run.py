@@ -17,7 +17,7 @@ import sys
 from companion.airspace import AirspaceError
 from companion.argv import join_negative_values, parse_lat_lon_alt
 from companion.config import CompanionConfig, ConfigError, load_config, validate
-from companion.guidance.runner import Companion
+from companion.guidance.runner import Companion, StopRequested
 
 # (option, config section, field) for every option that overrides the configuration.
 _OVERRIDES = [
@@ -106,11 +106,21 @@ def main(argv: list[str] | None = None, prog: str | None = None, command: str | 
         print(f"{parser.prog}: {exc}", file=sys.stderr)
         return 2
     companion = Companion(cfg, goal)
-    signal.signal(signal.SIGTERM, lambda *_: companion.stop())
+    stopped_by: list[int] = []
+
+    def on_signal(signum: int, _frame: object) -> None:
+        """SIGINT, SIGTERM: stop within 2 s whatever the phase (runner.Companion.stop)."""
+        if stopped_by:
+            return  # stopping already; it takes well under 2 s
+        stopped_by.append(signum)
+        companion.stop()
+        if companion.connecting:
+            raise StopRequested(signal.Signals(signum).name)
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
     try:
         stats = companion.run()
-    except KeyboardInterrupt:
-        return 130
     except AirspaceError as exc:  # a goal the fence forbids, or a fence that cannot be used
         print(f"{parser.prog}: {exc}", file=sys.stderr)
         return 2
@@ -118,6 +128,10 @@ def main(argv: list[str] | None = None, prog: str | None = None, command: str | 
         logging.getLogger(__name__).debug("fatal", exc_info=True)
         print(f"{parser.prog}: {exc}", file=sys.stderr)
         return 1
+    if stopped_by:
+        name = signal.Signals(stopped_by[0]).name
+        print(f"{parser.prog}: stopped by {name}; the vehicle: {companion.left}", file=sys.stderr)
+        return 128 + stopped_by[0]
     print(
         f"goal reached: {stats.reached_goal}; plans {stats.plans}, replans {stats.replans}, "
         f"uploads {stats.uploads}, unchecked uploads {stats.unchecked_uploads}"

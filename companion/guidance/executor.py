@@ -121,14 +121,14 @@ class ProcessExecutor:
         self._stop()
         self._start()
 
-    def _stop(self) -> None:
+    def _stop(self, join_s: float = 2.0) -> None:
         if self._proc is None:
             return
         try:
             self._conn.send(None)
         except (OSError, BrokenPipeError):
             pass
-        self._proc.join(timeout=2.0)
+        self._proc.join(timeout=join_s)
         if self._proc.is_alive():
             self._proc.kill()
             self._proc.join()
@@ -136,7 +136,9 @@ class ProcessExecutor:
         self._proc = self._conn = None
 
     def close(self) -> None:
-        self._stop()
+        """End the worker: at once after its plan in hand (a stopping companion ends within
+        2 s; a plan takes its budget, 0.1 s by default), killed past 0.5 s."""
+        self._stop(join_s=0.5)
 
 
 def _failed(options: list, reason: str, elapsed_s: float) -> RoutePlan:

@@ -112,6 +112,9 @@ class Context:
     fly: bool
     streams_requested_s: float  # vehicle time the traffic intake started listening
     airspace: Airspace = field(default_factory=Airspace)  # the fence: zones routes keep to
+    # The start's reads of the vehicle's fence and rally points are under way: plans and
+    # ground uploads go ahead with the airspace known so far, arming waits.
+    airspace_pending: bool = False
 
 
 # ---------------------------------------------------------------------------- observations
@@ -317,6 +320,7 @@ class LoopState:
     # (mode, timebase time of its ACK) of the last mode change the autopilot accepted: the
     # vehicle's mode until a heartbeat newer than the ACK says otherwise.
     mode_set: tuple[str, float] | None = None
+    armed_by_us: bool = False  # the last arming of the vehicle was the companion's
     stats: Stats = field(default_factory=Stats)
 
 
@@ -335,6 +339,26 @@ def wake_at_s(state: LoopState, obs: Observation, ctx: Context) -> float | None:
         times.append(ctx.streams_requested_s + ctx.cfg.loop.settle_s)
     future = [t for t in times if t > obs.t_s]
     return min(future) if future else None
+
+
+def leave_actions(state: LoopState, obs: Observation) -> tuple[list[Any], str]:
+    """What the companion does to the vehicle when it is stopped (SIGINT, SIGTERM), and what
+    that leaves it doing (README, "Stopping the companion"): armed by the companion and still
+    on the ground, it is disarmed; in flight on a mission of ours, it holds where it is (the
+    route ahead is checked no more); held, stopped or landing by our doing, or the pilot's,
+    it is left as it is. One try each: the process ends within 2 s."""
+    v = obs.vehicle
+    if not v.armed:
+        return [], "disarmed (mission on the vehicle kept)"
+    if v.on_ground:
+        if state.armed_by_us:
+            return [Disarm()], "disarmed on the ground (armed by the companion)"
+        return [], "armed on the ground, as it was armed by someone else"
+    if state.phase in (Phase.LANDING, Phase.DONE):
+        return [], "flying its final action at the goal"
+    if state.stopped:
+        return [], "holding (or returning) where the companion had sent it"
+    return [Hold(v.pos_enu_m[:2].copy())], "holding where it was"
 
 
 # ---------------------------------------------------------------------------- the decision
@@ -540,6 +564,8 @@ class _Decision:
         a = r.action
         if isinstance(a, SetMode) and r.ok:
             self.set(mode_set=(a.mode, r.mono_s))
+        if isinstance(a, Arm | Disarm) and r.ok:
+            self.set(armed_by_us=isinstance(a, Arm))
         if isinstance(a, Plan):
             self.on_plan(a, r)
         elif isinstance(a, Upload):
@@ -808,7 +834,7 @@ class _Decision:
             check = self.check(*self.ground_route(s.mission))
             self.set(last_risk=check.risk)
             if check.free:
-                if self.ctx.fly and not v.armed:
+                if self.ctx.fly and not v.armed and not self.ctx.airspace_pending:
                     self.start_flight()
                 return
             self.record("trigger", free=False, bad_leg=check.bad_leg, risk=check.risk,

@@ -69,11 +69,17 @@ from companion.guidance.machine import (
     VehicleView,
     decide,
     initial_state,
+    leave_actions,
     wake_at_s,
 )
-from companion.mavlink.link import MavLink, mavlink
-from companion.mavlink.mission_client import MissionClient, MissionError, ProtocolTimeouts
-from companion.mavlink.params import ParamError, get_param
+from companion.guidance.start_reads import StartReader, StartReads
+from companion.mavlink.link import AutopilotInfo, LinkInterrupted, MavLink, mavlink
+from companion.mavlink.mission_client import (
+    MissionClient,
+    MissionError,
+    MissionUploader,
+    ProtocolTimeouts,
+)
 from companion.mavlink.vehicle import Vehicle, VehicleCommandError, ned_to_enu
 from companion.mavlink.verify import mission_differences
 from companion.traffic.intake import TrafficIntake
@@ -89,8 +95,15 @@ VERIFY_REREAD_S = 0.3  # before the second download of a mission that did not ve
 log = logging.getLogger(__name__)
 
 
+LEAVE_COMMAND_S = 0.6  # the COMMAND_ACK wait of each command that leaves the vehicle, stopping
+
+
 class ConnectError(RuntimeError):
     """The autopilot, its position or its home could not be had in time."""
+
+
+class StopRequested(BaseException):  # noqa: N818 - like KeyboardInterrupt, past `except Exception`
+    """A signal asked the companion to stop while it connected (raised by the handler)."""
 
 
 class Companion:
@@ -116,7 +129,7 @@ class Companion:
         self.events = EventLog(cfg.loop.event_log, self.clock)
         self.manager = TrackManager(cfg.tracking)
         self.vehicle: Vehicle | None = None
-        self.missions: Any = None
+        self.missions: MissionUploader | None = None
         self.side_missions: MissionClient | None = None
         self._fence_reader: MissionClient | None = None
         self.intake: TrafficIntake | None = None
@@ -135,6 +148,10 @@ class Companion:
         self._last_status = -math.inf
         self._fence_read_s = -math.inf  # vehicle time of the last FENCE read
         self._fixed_zones: tuple[Zone, ...] = ()  # zones from parameters and the fence file
+        self._reader: StartReader | None = None  # the start's optional reads, while under way
+        self.goal_enu_m: np.ndarray | None = None
+        self.connecting = True  # until connect() is done (a signal then ends it at once)
+        self.left = ""  # what the vehicle was left doing when the companion was stopped
 
     @property
     def stats(self) -> Stats:
@@ -143,16 +160,43 @@ class Companion:
     # ------------------------------------------------------------------------- connecting
 
     def connect(self) -> None:
-        """Kernels, executor, link; then the autopilot, a position fix and home."""
+        """Kernels and executor; the link and the autopilot; a position fix and home; the
+        traffic intake; the start's optional reads (started, not awaited); the goal."""
+        self._prepare()
+        deadline = self.tb.monotonic() + self.cfg.loop.connect_timeout_s
+        ap = self._find_autopilot(deadline)
+        home = self._wait_home(deadline)
+        self._listen(home, ap)
+        listening_s = self.clock.now_s()  # the settling time counts from here
+        self._start_reads()
+        self._set_goal()
+        airspace = self._known_airspace()
+        self._refuse_if_forbidden(airspace)
+        self.ctx = Context(
+            self.cfg, AUTOPILOTS.get(ap.flavor, AUTOPILOTS["ardupilot"]), self.frame, home,
+            self.goal_enu_m, self.cfg.loop.fly, listening_s, airspace,
+            airspace_pending=self._reader is not None,
+        )  # fmt: skip
+        self.events.record(
+            "connected", flavor=ap.flavor, home=list(home), goal=list(self.goal_lla),
+            goal_enu_m=self.goal_enu_m, reading=self._reader is not None,
+        )  # fmt: skip
+        self.connecting = False
+
+    def _prepare(self) -> None:
+        """The compiled kernels, then the plan executor (before the link: compiling never
+        starves the receive thread)."""
         from planner.warmup import warm_up
 
         warm_up(extra=exercise_kernels)
         if self.executor is None:
             self.executor = make_executor(self.cfg.planning.executor)
+
+    def _find_autopilot(self, deadline: float) -> AutopilotInfo:
+        """Open the link, wait for the autopilot's heartbeat; the vehicle and the mission
+        clients (the loop's uploader, and pymavlink's for FENCE and RALLY whatever it is)."""
         self.link.open().start()
-        timeout = self.cfg.loop.connect_timeout_s
-        start = self.tb.monotonic()
-        ap = self.link.wait_autopilot(timeout)
+        ap = self.link.wait_autopilot(max(deadline - self.tb.monotonic(), 0.0))
         self.vehicle = Vehicle(self.link)
         mc = self.cfg.mission
         timeouts = ProtocolTimeouts(
@@ -162,15 +206,16 @@ class Companion:
             from companion.mavlink.mavsdk_uploader import MavsdkMissionClient, mavsdk_url
 
             url = mc.mavsdk_connect or mavsdk_url(self.cfg.link.connect)
-            self.missions = MavsdkMissionClient(url, timeouts, target_system=ap.sysid)
+            self.missions = MavsdkMissionClient(url, timeouts, ap.sysid, link=self.link)
         else:
             self.missions = MissionClient(self.link, timeouts)
-        # FENCE and RALLY: pymavlink's client on this link whatever the uploader (MAVSDK's
-        # MissionRaw client here is for the mission only).
         self.side_missions = MissionClient(self.link, timeouts)
         self._fence_reader = MissionClient(self.link, FENCE_REFRESH)  # the in-flight re-read
         log.info("autopilot sysid %d compid %d (%s)", ap.sysid, ap.compid, ap.flavor)
-        home = self._wait_home(start + timeout)
+        return ap
+
+    def _listen(self, home: tuple[float, float, float], ap: AutopilotInfo) -> None:
+        """The ENU frame at home; traffic intake into the track manager from now on."""
         lat, lon, alt = home
         self.frame = EnuFrame(lat, lon, alt)
         intake_cfg = replace(self.cfg.intake, reference=f"{lat},{lon},{alt}")
@@ -179,7 +224,9 @@ class Companion:
         self.link.subscribe(
             ["ADSB_VEHICLE", "UTM_GLOBAL_POSITION", "GLOBAL_POSITION_INT"], self._on_traffic
         )
-        listening_s = self.clock.now_s()  # the settling time counts from here
+
+    def _set_goal(self) -> None:
+        """The goal, from the command line, an offset from home, or the vehicle's mission."""
         if self.goal_offset_enu_m is not None:
             east, north = self.goal_offset_enu_m
             glat, glon, _ = self.frame.to_lla(np.array([east, north, 0.0]))
@@ -187,27 +234,7 @@ class Companion:
         if self.goal_lla is None:
             self.goal_lla = self._goal_from_vehicle_mission()
         glat, glon, _ = self.goal_lla
-        goal_enu = self.frame.to_enu(glat, glon, alt)[:2]
-        autopilot = AUTOPILOTS.get(ap.flavor, AUTOPILOTS["ardupilot"])
-        airspace = self._airspace()
-        self._fence_read_s = self.clock.now_s()
-        why = airspace.violation(goal_enu)
-        if why is not None:
-            raise AirspaceError(f"goal {list(self.goal_lla)} lies {why}: refusing to plan")
-        why = airspace.altitude_violation(self.cfg.planning.alt_rel_m)
-        if why is not None:
-            alt = self.cfg.planning.alt_rel_m
-            raise AirspaceError(f"route altitude {alt:g} m above home is {why}: refusing to plan")
-        self.ctx = Context(
-            self.cfg, autopilot, self.frame, home, goal_enu, self.cfg.loop.fly, listening_s,
-            airspace,
-        )  # fmt: skip
-        self.events.record(
-            "connected", flavor=ap.flavor, home=list(home), goal=list(self.goal_lla),
-            goal_enu_m=goal_enu, zones=[zone_record(z) for z in airspace.zones],
-            rally_enu_m=[list(p) for p in airspace.rally_enu_m],
-            alt_max_rel_m=airspace.alt_max_rel_m, fence_margin_m=airspace.margin_m,
-        )  # fmt: skip
+        self.goal_enu_m = self.frame.to_enu(glat, glon, self.frame.alt0_m)[:2]
 
     def _wait_home(self, deadline: float) -> tuple[float, float, float]:
         """Position fix and HOME_POSITION, asked for with growing pauses (module docstring)."""
@@ -247,19 +274,29 @@ class Companion:
             if items and (items[0].x or items[0].y):
                 self.vehicle.set_home(items[0].x * 1e-7, items[0].y * 1e-7, items[0].z)
 
-    def _airspace(self) -> Airspace:
-        """The vehicle's fence (mission type FENCE) and the configured fence file, as zones in
-        the home frame (companion/airspace.py)."""
+    # ---------------------------------------------------------------------- airspace
+
+    def _start_reads(self) -> None:
+        """The start's optional reads (``start_reads``), side by side, one deadline."""
+        if not self.cfg.planning.read_fence:
+            return
+        names = FENCE_PARAMS.get(self.vehicle.flavor, ())
+        self._reader = StartReader(self.link, self.side_missions, names,
+                                   self.cfg.planning.start_reads_s).start()  # fmt: skip
+
+    def _known_airspace(self, reads: StartReads | None = None) -> Airspace:
+        """The airspace from what is known: the fence file, and the start's reads once done
+        (the vehicle's FENCE zones, its fence parameters, its rally points that keep to it)."""
         p = self.cfg.planning
+        items = reads.fence_items if reads is not None and reads.fence_items else ()
         zones: list = []
-        if p.read_fence:
-            try:
-                items = self.side_missions.download(mavlink.MAV_MISSION_TYPE_FENCE)
-            except MissionError as exc:
-                log.warning("could not read the vehicle's fence (%s): planning without it", exc)
-                items = []
+        try:
             zones += from_fence_items(items, self.frame)
-        limits = self._fence_params() if p.read_fence else FenceParams()
+        except AirspaceError as exc:
+            log.warning("the vehicle's fence is not used: %s", exc)
+        limits = FenceParams()
+        if reads is not None:
+            limits = fence_from_params(self.vehicle.flavor, reads.params)
         fixed = home_circle(limits)
         if p.fence_file:
             fixed += from_geojson(p.fence_file, self.frame)
@@ -275,7 +312,43 @@ class Companion:
                      limits.alt_source)  # fmt: skip
         airspace = Airspace(tuple(zones), margin, alt_max_rel_m=limits.alt_max_rel_m,
                             alt_source=limits.alt_source)  # fmt: skip
-        return replace(airspace, rally_enu_m=tuple(self._rally_points(airspace)))
+        rally = reads.rally_items if reads is not None and reads.rally_items else ()
+        return replace(airspace, rally_enu_m=tuple(self._rally_points(rally, airspace)))
+
+    def _refuse_if_forbidden(self, airspace: Airspace) -> None:
+        """AirspaceError when the goal or the route altitude breaks the airspace."""
+        why = airspace.violation(self.goal_enu_m)
+        if why is not None:
+            raise AirspaceError(f"goal {list(self.goal_lla)} lies {why}: refusing to plan")
+        alt = self.cfg.planning.alt_rel_m
+        why = airspace.altitude_violation(alt)
+        if why is not None:
+            raise AirspaceError(f"route altitude {alt:g} m above home is {why}: refusing to plan")
+
+    def _apply_start_reads(self) -> None:
+        """Once the start's reads are done: the airspace they give replaces the one planned
+        with so far (the route on the vehicle is checked against it at the next look, and
+        replanned if it breaks it), the vehicle may be armed, and what could not be read is
+        reported. AirspaceError when the goal or the altitude breaks it."""
+        reads = self._reader.result() if self._reader is not None else None
+        if reads is None:
+            return
+        self._reader = None
+        airspace = self._known_airspace(reads)
+        self._fence_read_s = self.clock.now_s()
+        for what in reads.missing:
+            log.warning("not read from the vehicle within %.1f s: %s; planning without it",
+                        self.cfg.planning.start_reads_s, what)  # fmt: skip
+        if reads.missing:
+            self.vehicle.statustext(f"ccrrt: {len(reads.missing)} fence reads failed")
+        self.events.record(
+            "airspace", zones=[zone_record(z) for z in airspace.zones],
+            rally_enu_m=[list(p) for p in airspace.rally_enu_m],
+            alt_max_rel_m=airspace.alt_max_rel_m, fence_margin_m=airspace.margin_m,
+            missing=list(reads.missing), read_s=reads.took_s,
+        )  # fmt: skip
+        self._refuse_if_forbidden(airspace)
+        self.ctx = replace(self.ctx, airspace=airspace, airspace_pending=False)
 
     def _refresh_airspace(self, obs: Observation) -> None:
         """Re-read the vehicle's FENCE mission every ``planning.fence_refresh_s`` (vehicle s)
@@ -288,6 +361,8 @@ class Companion:
         up to about 2.5 s (FENCE_REFRESH), well inside the committed horizon."""
         p = self.cfg.planning
         if not p.read_fence or not p.fence_refresh_s or self.state.pending is not None:
+            return
+        if self._reader is not None:  # the start's reads are still under way
             return
         if obs.t_s - self._fence_read_s < p.fence_refresh_s:
             return
@@ -309,26 +384,8 @@ class Companion:
                     len(zones))  # fmt: skip
         self.events.record("fence_changed", zones=records)
 
-    def _fence_params(self) -> FenceParams:
-        """The flavor's fence parameters (PARAM_REQUEST_READ; one that does not answer is
-        left out with a warning)."""
-        values = {}
-        for name in FENCE_PARAMS.get(self.vehicle.flavor, ()):
-            try:
-                values[name] = get_param(self.link, name)
-            except ParamError as exc:
-                log.warning("fence parameter not read: %s", exc)
-        return fence_from_params(self.vehicle.flavor, values)
-
-    def _rally_points(self, airspace: Airspace) -> list[tuple[float, float]]:
-        """The vehicle's rally points (mission type RALLY) that keep to the airspace (ENU m)."""
-        if not self.cfg.planning.read_fence:
-            return []
-        try:
-            items = self.side_missions.download(mavlink.MAV_MISSION_TYPE_RALLY)
-        except MissionError as exc:
-            log.warning("could not read the vehicle's rally points (%s)", exc)
-            return []
+    def _rally_points(self, items, airspace: Airspace) -> list[tuple[float, float]]:
+        """The rally points (a RALLY mission's items) that keep to the airspace (ENU m)."""
         try:
             points = from_rally_items(items, self.frame)
         except AirspaceError as exc:
@@ -515,37 +572,69 @@ class Companion:
     # ------------------------------------------------------------------------------ looping
 
     def run(self) -> Stats:
-        """Connect (unless ``connect()`` was called), then decide and act until done, stopped,
-        or ``loop.max_duration_s``."""
+        """Connect (unless ``connect()`` was called), then decide and act until done, stopped
+        (``stop()``: the vehicle is left as ``machine.leave_actions`` says), or
+        ``loop.max_duration_s``."""
         try:
             if self.ctx is None:
                 self.connect()
-            start = self.tb.monotonic()
-            results: tuple[Result, ...] = ()
-            while not self._stop:
-                obs = self.observe(results)
-                self.state, actions = decide(self.state, obs, self.ctx)
-                results = self.execute(actions, obs)
-                self._status(obs)
-                if self.state.phase is Phase.DONE:
-                    break
-                limit = self.cfg.loop.max_duration_s
-                if limit is not None and self.tb.monotonic() - start > limit:
-                    log.warning("stopping after %.0f s (%s)", limit, self.state.phase.value)
-                    break
-                if not results:
-                    self._refresh_airspace(obs)
-                    self._idle(obs)
+            self._loop()
+        except (StopRequested, LinkInterrupted):
+            self._stop = True
         finally:
+            if self._stop:
+                self._leave_vehicle()
             self.events.record("stop", phase=self.state.phase.value, **vars(self.stats))
             self.events.close()
-            if self.missions is not None and self.cfg.mission.uploader == "mavsdk":
+            if self.missions is not None:
                 self.missions.close()
             if self.executor is not None and self._own_executor:
                 self.executor.close()
             if self._own_link:
                 self.link.close()
         return self.stats
+
+    def _loop(self) -> None:
+        start = self.tb.monotonic()
+        results: tuple[Result, ...] = ()
+        while not self._stop:
+            self._apply_start_reads()
+            obs = self.observe(results)
+            self.state, actions = decide(self.state, obs, self.ctx)
+            results = self.execute(actions, obs)
+            self._status(obs)
+            if self.state.phase is Phase.DONE:
+                break
+            limit = self.cfg.loop.max_duration_s
+            if limit is not None and self.tb.monotonic() - start > limit:
+                log.warning("stopping after %.0f s (%s)", limit, self.state.phase.value)
+                break
+            if not results:
+                self._refresh_airspace(obs)
+                self._idle(obs)
+
+    def _leave_vehicle(self) -> None:
+        """Stopped: the vehicle is left as ``machine.leave_actions`` says (one short try of
+        each command; a second signal gives up at once), and the log says how."""
+        self.left = "untouched (the companion had not connected)"
+        if self.ctx is not None and self.vehicle is not None:
+            self.link.resume()
+            actions, self.left = leave_actions(self.state, self.observe())
+            for a in actions:
+                try:
+                    self._leave(a)
+                except (VehicleCommandError, LinkInterrupted) as exc:
+                    self.left = f"as it was: {type(a).__name__} failed ({exc})"
+        log.warning("stopped in phase %s; the vehicle: %s", self.state.phase.value, self.left)
+        self.events.record("left", phase=self.state.phase.value, vehicle=self.left)
+
+    def _leave(self, a: Hold | Disarm) -> None:
+        quick = {"timeout_s": LEAVE_COMMAND_S, "retries": 0}
+        if isinstance(a, Disarm):
+            self.vehicle.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, name="disarm", **quick)
+        else:
+            lat, lon, _ = self.frame.to_lla(np.array([*a.point_enu_m[:2], 0.0]))
+            self.vehicle.reposition(lat, lon, self.cfg.planning.alt_rel_m, **quick)
 
     def _idle(self, obs: Observation) -> None:
         """Wait for the monitor period, a traffic wake-up or the next time-due decision
@@ -610,6 +699,10 @@ class Companion:
         self._n_tracks = n
 
     def stop(self) -> None:
+        """End the run from another thread or a signal handler (it takes no lock): every wait
+        on the link ends at once (``MavLink.interrupt``), the loop leaves the vehicle as
+        ``machine.leave_actions`` says and closes. Before ``connect()`` is done a signal handler
+        raises ``StopRequested`` instead (``apps/run.py``): warming up and starting the
+        executor wait on no link."""
         self._stop = True
-        with self._wake:
-            self._wake.notify_all()
+        self.link.interrupt()

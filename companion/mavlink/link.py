@@ -15,7 +15,13 @@ Services (traffic intake, telemetry, the mission client) sit on top of it:
 * ``queue(types, predicate)``: a ``MessageQueue`` to wait for particular replies with
   ``get(timeout_s)`` (open it before sending the request, so no reply is missed);
 * ``subscribe_events(callback)``: autopilot found / lost / back;
-* ``send(msg)`` (thread-safe), ``mav`` to encode messages, ``command_long``.
+* ``send(msg)`` (thread-safe), ``mav`` to encode messages, ``command_long``;
+* ``mission_transfer()``: held around every mission-protocol transfer (of any mission type, by
+  any client on this link or beside it), so that two never overlap: PX4 keeps one transfer at a
+  time for all mission types;
+* ``interrupt()``: every wait on the link (a reply, the autopilot, a held transfer) ends within
+  ``INTERRUPT_POLL_S`` with ``LinkInterrupted`` until ``resume()``; safe to call from a signal
+  handler (it only sets a flag).
 
 Either ``start()`` a background receive thread, or drive ``poll(timeout_s)`` from one thread;
 ``MessageQueue.get`` and ``wait_autopilot`` work in both modes.
@@ -30,11 +36,12 @@ import os
 
 os.environ["MAVLINK20"] = "1"  # before pymavlink.mavutil is imported: speak MAVLink 2
 
+import contextlib
 import hashlib
 import logging
 import threading
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, replace
 from enum import Enum
 from pathlib import Path
@@ -67,6 +74,13 @@ class LinkError(RuntimeError):
 
 class LinkTimeout(LinkError):
     """Waiting on the link ran out of time."""
+
+
+class LinkInterrupted(LinkError):
+    """A wait on the link was interrupted (``MavLink.interrupt()``: the process is stopping)."""
+
+
+INTERRUPT_POLL_S = 0.1  # timebase seconds: how soon a wait sees interrupt() at the latest
 
 
 class LinkEvent(Enum):
@@ -238,11 +252,13 @@ class MessageQueue:
             with self._cond:
                 if self._items:
                     return self._items.popleft()
+                self._link.check_interrupt()
                 remaining = start + timeout_s - tb.monotonic()
                 if remaining <= 0.0:
                     return None
                 if self._link.running:
-                    tb.wait(self._cond, remaining, tb.monotonic() - start)
+                    step = min(remaining, INTERRUPT_POLL_S)
+                    tb.wait(self._cond, step, tb.monotonic() - start)
                     continue
             self._link.poll(min(remaining, 0.05))
 
@@ -295,6 +311,8 @@ class MavLink:
         self.autopilot_alive = False
         self._last_autopilot_hb_mono = -1.0
         self._next_heartbeat_mono = 0.0
+        self._interrupted = False
+        self._transfer_lock = threading.Lock()
 
     # ----------------------------------------------------------------- lifecycle
 
@@ -443,19 +461,53 @@ class MavLink:
         if self.autopilot is not None:
             self._send_stream_request(msg_id, self._mono())
 
+    # ----------------------------------------------------------------- stopping
+
+    def interrupt(self) -> None:
+        """End every wait on the link with LinkInterrupted until ``resume()`` (module
+        docstring; signal-safe: it takes no lock)."""
+        self._interrupted = True
+
+    def resume(self) -> None:
+        """Waits wait again (after an interrupt, for the last commands before closing)."""
+        self._interrupted = False
+
+    @property
+    def interrupted(self) -> bool:
+        return self._interrupted
+
+    def check_interrupt(self) -> None:
+        """LinkInterrupted if ``interrupt()`` was called (for the waits of services on top)."""
+        if self._interrupted:
+            raise LinkInterrupted("interrupted: the companion is stopping")
+
+    @contextlib.contextmanager
+    def mission_transfer(self) -> Iterator[None]:
+        """Hold the link's one mission-protocol transfer (module docstring); waiting for it
+        is interruptible."""
+        while not self._transfer_lock.acquire(timeout=INTERRUPT_POLL_S):
+            self.check_interrupt()
+        try:
+            self.check_interrupt()
+            yield
+        finally:
+            self._transfer_lock.release()
+
     def wait_autopilot(self, timeout_s: float) -> AutopilotInfo:
         """Block until the autopilot's heartbeat has been seen; LinkTimeout after ``timeout_s``
         (timebase seconds)."""
         start = self._mono()
         with self._found:
             while self.autopilot is None:
+                self.check_interrupt()
                 remaining = start + timeout_s - self._mono()
                 if remaining <= 0.0:
                     raise LinkTimeout(
                         f"no autopilot heartbeat on {self.config.connect!r} within {timeout_s:g} s"
                     )
                 if self.running:
-                    self.timebase.wait(self._found, remaining, self._mono() - start)
+                    step = min(remaining, INTERRUPT_POLL_S)
+                    self.timebase.wait(self._found, step, self._mono() - start)
                 else:
                     self._found.release()
                     try:

@@ -1,7 +1,8 @@
 """Mission transfers through MAVSDK-Python 4.x's ``MissionRaw`` (``--uploader mavsdk``).
 
-``MavsdkMissionClient`` has the interface of ``mission_client.MissionClient`` (upload,
-download, clear, set_current; ``UploadReport``; ``MissionItem`` lists; ``MissionError``) for users
+``MavsdkMissionClient`` is a ``mission_client.MissionUploader``, as ``MissionClient`` is (upload,
+download, clear, set_current, close; ``UploadReport``; ``MissionItem`` lists; ``MissionError``)
+for users
 who already build on MAVSDK. It opens a MAVSDK connection of its own, as a companion computer
 (``ComponentType.COMPANION_COMPUTER``: system id 1, component id 195), beside the companion's
 pymavlink link, and moves items field by field between ``MissionItem`` and MAVSDK's
@@ -25,12 +26,13 @@ MAVSDK's log lines go to the ``companion.mavsdk`` logger instead of stderr.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import threading
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from companion.mavlink.mission_client import (
     MISSION_TYPE_MISSION,
@@ -39,6 +41,9 @@ from companion.mavlink.mission_client import (
     UploadReport,
 )
 from companion.mavlink.mission_items import MissionItem
+
+if TYPE_CHECKING:
+    from companion.mavlink.link import MavLink
 
 log = logging.getLogger(__name__)
 mavsdk_log = logging.getLogger("companion.mavsdk")
@@ -167,7 +172,9 @@ class MavsdkMissionError(MissionError):
 
 class MavsdkMissionClient:
     """Mission transfers through MAVSDK's MissionRaw over a connection of its own (``url`` in
-    MAVSDK syntax, e.g. ``udpout://127.0.0.1:14550``); ``close()`` ends it."""
+    MAVSDK syntax, e.g. ``udpout://127.0.0.1:14550``); ``close()`` ends it. With ``link`` (the
+    companion's pymavlink link to the same autopilot) every transfer holds its
+    ``mission_transfer()`` and every wait ends on its ``interrupt()``."""
 
     def __init__(
         self,
@@ -175,7 +182,9 @@ class MavsdkMissionClient:
         timeouts: ProtocolTimeouts | None = None,
         target_system: int | None = None,
         connect_timeout_s: float = 10.0,
+        link: MavLink | None = None,
     ) -> None:
+        self._link = link
         mavsdk = _import_mavsdk()
         _route_mavsdk_logging(mavsdk)
         from mavsdk.plugins.mavlink_direct import MavlinkDirect
@@ -268,13 +277,22 @@ class MavsdkMissionClient:
             done.set()
 
         start(callback)
-        if not done.wait(max(0.0, timeout_s)):
+        end = time.monotonic() + max(0.0, timeout_s)
+        while not done.wait(max(0.0, min(end - time.monotonic(), 0.1))):
+            interrupted = self._link is not None and self._link.interrupted
+            if time.monotonic() < end and not interrupted:
+                continue
             try:
                 cancel()
             except Exception as exc:  # noqa: BLE001 - e.g. the transfer ended meanwhile
                 log.debug("MAVSDK %s: cancel failed: %s", step, exc)
+            if interrupted:
+                self._link.check_interrupt()
             raise MavsdkMissionError(step, f"deadline passed after {timeout_s:.2f} s")
         return out[0]
+
+    def _transfer(self) -> contextlib.AbstractContextManager:
+        return self._link.mission_transfer() if self._link is not None else contextlib.nullcontext()
 
     # ------------------------------------------------------------------ upload
 
@@ -294,50 +312,62 @@ class MavsdkMissionClient:
         raw = [to_mavsdk_item(it, self._raw_item) for it in items]
         t0 = time.monotonic()
         deadline = t0 + (deadline_s if deadline_s is not None else self.timeouts.deadline_s)
-        restarts = 0
         with self._lock:
             self._requests = []
         try:
-            while True:
-                result, _ = self._run(
-                    lambda cb: self._mission.upload_mission_async(raw, cb),
-                    self._mission.cancel_mission_upload,
-                    deadline - time.monotonic(),
-                    "upload",
-                )
-                if result == self._ok:
-                    break
-                if result != self._timeout or time.monotonic() >= deadline:
-                    raise MavsdkMissionError(
-                        "upload", f"failed after {restarts + 1} attempt(s)", result
-                    )
-                restarts += 1
-                log.info("MAVSDK upload timed out (lost messages); starting it again")
+            with self._transfer():
+                restarts = self._upload_until(raw, deadline)
         finally:
             with self._lock:
                 seqs, self._requests = self._requests, None
         rerequests = len(seqs) - len(set(seqs))
         return UploadReport(time.monotonic() - t0, restarts, len(seqs), rerequests, True)
 
-    # ---------------------------------------------------------------- download
-
-    def download(self, mission_type: int = MISSION_TYPE_MISSION) -> list[MissionItem]:
-        """The vehicle's mission, item by item ([] when it has none)."""
-        self._check_type("download", mission_type)
-        t_end = time.monotonic() + self.timeouts.deadline_s
-        for _ in range(self.timeouts.retries + 1):
-            result, data = self._run(
-                self._mission.download_mission_async,
-                self._mission.cancel_mission_download,
-                t_end - time.monotonic(),
-                "download",
+    def _upload_until(self, raw: list, deadline: float) -> int:
+        """MAVSDK uploads, one that timed out started again, until the deadline; returns the
+        restarts."""
+        restarts = 0
+        while True:
+            result, _ = self._run(
+                lambda cb: self._mission.upload_mission_async(raw, cb),
+                self._mission.cancel_mission_upload,
+                deadline - time.monotonic(),
+                "upload",
             )
             if result == self._ok:
-                return [from_mavsdk_item(raw) for raw in data]
-            if result == self._no_mission:
-                return []  # MISSION_COUNT 0: an empty mission
-            if result != self._timeout:
-                raise MavsdkMissionError("download", "failed", result)
+                return restarts
+            if result != self._timeout or time.monotonic() >= deadline:
+                raise MavsdkMissionError(
+                    "upload", f"failed after {restarts + 1} attempt(s)", result
+                )
+            restarts += 1
+            log.info("MAVSDK upload timed out (lost messages); starting it again")
+
+    # ---------------------------------------------------------------- download
+
+    def download(
+        self, mission_type: int = MISSION_TYPE_MISSION, deadline_s: float | None = None
+    ) -> list[MissionItem]:
+        """The vehicle's mission, item by item ([] when it has none), within ``deadline_s``."""
+        self._check_type("download", mission_type)
+        t_end = time.monotonic() + (
+            deadline_s if deadline_s is not None else self.timeouts.deadline_s
+        )
+        result = None
+        with self._transfer():
+            for _ in range(self.timeouts.retries + 1):
+                result, data = self._run(
+                    self._mission.download_mission_async,
+                    self._mission.cancel_mission_download,
+                    t_end - time.monotonic(),
+                    "download",
+                )
+                if result == self._ok:
+                    return [from_mavsdk_item(raw) for raw in data]
+                if result == self._no_mission:
+                    return []  # MISSION_COUNT 0: an empty mission
+                if result != self._timeout:
+                    raise MavsdkMissionError("download", "failed", result)
         raise MavsdkMissionError("download", f"timed out {self.timeouts.retries + 1} times", result)
 
     # ------------------------------------------------------------------- clear
@@ -346,15 +376,17 @@ class MavsdkMissionClient:
         """Clear the mission (MAVSDK on ArduPilot uploads a one-item mission, home, instead of
         sending MISSION_CLEAR_ALL; the vehicle ends up the same)."""
         self._check_type("clear", mission_type)
-        self._blocking("clear", self._mission.clear_mission_async)
+        with self._transfer():
+            self._blocking("clear", self._mission.clear_mission_async)
 
     # ------------------------------------------------------------- set current
 
     def set_current(self, seq: int) -> None:
         """Make ``seq`` the current item; success is a MISSION_CURRENT reporting it."""
-        self._blocking(
-            "set current", lambda cb: self._mission.set_current_mission_item_async(seq, cb)
-        )
+        with self._transfer():
+            self._blocking(
+                "set current", lambda cb: self._mission.set_current_mission_item_async(seq, cb)
+            )
         with self._progress:
             if not self._progress.wait_for(lambda: self._current == seq, self.timeouts.step_s):
                 raise MissionError(

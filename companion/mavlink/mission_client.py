@@ -12,6 +12,11 @@ the MAV_MISSION_RESULT (or the timeout) and the step.
 Setting the current item: MAV_CMD_DO_SET_MISSION_CURRENT (ArduCopter acknowledges it), falling
 back to MISSION_SET_CURRENT when it is unsupported (PX4 1.15); success is an accepting
 COMMAND_ACK, or the MISSION_CURRENT broadcast with the requested seq.
+
+Every transfer holds the link's ``mission_transfer()``: the loop's uploads and the background
+reads of the fence and the rally points never overlap (PX4 keeps one transfer at a time for all
+mission types). ``MissionUploader`` is what the loop needs of a mission client; this one and
+``mavsdk_uploader.MavsdkMissionClient`` are both one.
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 from companion.mavlink.link import MavLink, mavlink
 from companion.mavlink.mission_items import MissionItem
@@ -66,12 +71,42 @@ class UploadReport:
     ack_seen: bool
 
 
+class MissionUploader(Protocol):
+    """A mission client as the loop uses it (``MissionClient``, ``MavsdkMissionClient``):
+    each call raises ``MissionError`` naming the step and the reason."""
+
+    def upload(
+        self,
+        items: Sequence[MissionItem],
+        mission_type: int = MISSION_TYPE_MISSION,
+        deadline_s: float | None = None,
+    ) -> UploadReport:
+        """Upload ``items``; return once the vehicle accepted them (see UploadReport)."""
+
+    def download(
+        self, mission_type: int = MISSION_TYPE_MISSION, deadline_s: float | None = None
+    ) -> list[MissionItem]:
+        """The vehicle's mission of ``mission_type``, within ``deadline_s`` (s)."""
+
+    def clear(self, mission_type: int = MISSION_TYPE_MISSION) -> None:
+        """Clear the vehicle's mission of ``mission_type``."""
+
+    def set_current(self, seq: int) -> None:
+        """Make ``seq`` the current mission item."""
+
+    def close(self) -> None:
+        """Release what the client holds (its own connection, if any)."""
+
+
 class MissionClient:
     """Mission transfers with the link's autopilot (``link.autopilot`` must be known)."""
 
     def __init__(self, link: MavLink, timeouts: ProtocolTimeouts | None = None) -> None:
         self.link = link
         self.timeouts = timeouts or ProtocolTimeouts()
+
+    def close(self) -> None:
+        """Nothing to release: the link is its owner's."""
 
     def _now(self) -> float:
         return self.link.timebase.monotonic()
@@ -109,6 +144,12 @@ class MissionClient:
         When the final ACK is lost after every item was requested, returns with ack_seen=False:
         the caller must verify by download (the companion always does).
         """
+        with self.link.mission_transfer():
+            return self._upload(items, mission_type, deadline_s)
+
+    def _upload(
+        self, items: Sequence[MissionItem], mission_type: int, deadline_s: float | None
+    ) -> UploadReport:
         sysid, compid = self._target()
         mav = self.link.mav
         to = self.timeouts
@@ -196,17 +237,28 @@ class MissionClient:
 
     # ---------------------------------------------------------------- download
 
-    def download(self, mission_type: int = MISSION_TYPE_MISSION) -> list[MissionItem]:
-        """The vehicle's mission, item by item."""
+    def download(
+        self, mission_type: int = MISSION_TYPE_MISSION, deadline_s: float | None = None
+    ) -> list[MissionItem]:
+        """The vehicle's mission, item by item, within ``deadline_s`` (timebase s; default
+        the timeouts' deadline)."""
+        with self.link.mission_transfer():
+            return self._download(mission_type, deadline_s)
+
+    def _download(self, mission_type: int, deadline_s: float | None) -> list[MissionItem]:
         sysid, compid = self._target()
         mav = self.link.mav
         to = self.timeouts
         t0 = self._now()
+        end = t0 + (deadline_s if deadline_s is not None else to.deadline_s)
         with self.link.queue({"MISSION_COUNT", "MISSION_ACK"}, self._for_us) as replies:
             count = None
             for _ in range(to.retries + 1):
+                left = end - self._now()
+                if left <= 0.0:
+                    break
                 self.link.send(mav.mission_request_list_encode(sysid, compid, mission_type))
-                msg = replies.get(to.step_s)
+                msg = replies.get(min(to.step_s, left))
                 if msg is None:
                     continue
                 if msg.get_type() == "MISSION_ACK":
@@ -214,7 +266,10 @@ class MissionClient:
                 count = int(msg.count)
                 break
             if count is None:
-                raise MissionError("download", f"no MISSION_COUNT after {to.retries} retries")
+                raise MissionError(
+                    "download",
+                    f"no MISSION_COUNT in {self._now() - t0:.1f} s (up to {to.retries} retries)",
+                )
         items: list[MissionItem] = []
         with self.link.queue(
             {"MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK"}, self._for_us
@@ -243,7 +298,7 @@ class MissionClient:
                         "download", f"item {seq}/{count} did not arrive after {to.retries} retries"
                     )
                 items.append(item)
-                if self._now() - t0 > to.deadline_s:
+                if self._now() > end:
                     raise MissionError("download", f"deadline passed at item {seq}/{count}")
         self.link.send(
             mav.mission_ack_encode(sysid, compid, mavlink.MAV_MISSION_ACCEPTED, mission_type)
@@ -255,7 +310,10 @@ class MissionClient:
     def clear(self, mission_type: int = MISSION_TYPE_MISSION) -> None:
         """MISSION_CLEAR_ALL, waiting for an accepting MISSION_ACK."""
         sysid, compid = self._target()
-        with self.link.queue({"MISSION_ACK"}, self._for_us) as replies:
+        with (
+            self.link.mission_transfer(),
+            self.link.queue({"MISSION_ACK"}, self._for_us) as replies,
+        ):
             for _ in range(self.timeouts.retries + 1):
                 self.link.send(self.link.mav.mission_clear_all_encode(sysid, compid, mission_type))
                 msg = replies.get(self.timeouts.step_s)
@@ -273,7 +331,10 @@ class MissionClient:
         sysid, compid = self._target()
         cmd = mavlink.MAV_CMD_DO_SET_MISSION_CURRENT
         use_command = True
-        with self.link.queue({"MISSION_CURRENT", "COMMAND_ACK"}, self._from_target) as replies:
+        with (
+            self.link.mission_transfer(),  # PX4 refuses it during a transfer ("Busy")
+            self.link.queue({"MISSION_CURRENT", "COMMAND_ACK"}, self._from_target) as replies,
+        ):
             for attempt in range(self.timeouts.retries + 1):
                 if use_command:
                     self.link.command_long(cmd, float(seq), confirmation=min(attempt, 255))

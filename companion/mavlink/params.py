@@ -13,6 +13,7 @@ wrong way). So integers go to and from PX4 bytewise, to and from ArduPilot as a 
 from __future__ import annotations
 
 import struct
+from collections.abc import Sequence
 
 from companion.mavlink.link import MavLink, mavlink
 
@@ -73,6 +74,33 @@ def get_param(link: MavLink, name: str, timeout_s: float = 2.0, retries: int = 3
             if msg is not None:
                 return decode_value(msg.param_value, msg.param_type, _bytewise(link))
     raise ParamError(f"parameter {name}: no PARAM_VALUE after {retries + 1} requests")
+
+
+def get_params(
+    link: MavLink, names: Sequence[str], deadline_s: float, resend_s: float = 1.0
+) -> dict[str, float]:
+    """The values of ``names`` that the autopilot gives within ``deadline_s`` (timebase s):
+    every request sent at once, those not answered sent again every ``resend_s``. Names that
+    did not answer are left out (the caller reports them)."""
+    ap = link.autopilot
+    if ap is None:
+        raise ParamError("no autopilot on the link yet")
+    wanted = set(names)
+    values: dict[str, float] = {}
+    tb = link.timebase
+    end = tb.monotonic() + deadline_s
+    with link.queue("PARAM_VALUE", lambda m: _from(m, ap) and _name(m) in wanted) as replies:
+        while len(values) < len(wanted) and tb.monotonic() < end:
+            for name in sorted(wanted - set(values)):
+                link.send(link.mav.param_request_read_encode(ap.sysid, ap.compid,
+                                                             name.encode(), -1))  # fmt: skip
+            resend = min(tb.monotonic() + resend_s, end)
+            while len(values) < len(wanted) and tb.monotonic() < resend:
+                msg = replies.get(resend - tb.monotonic())
+                if msg is not None:
+                    values[_name(msg)] = decode_value(msg.param_value, msg.param_type,
+                                                      _bytewise(link))  # fmt: skip
+    return values
 
 
 def set_param(

@@ -174,6 +174,7 @@ class Vehicle:
         start = tb.monotonic()
         with self._changed:
             while not predicate(self._state):
+                self.link.check_interrupt()
                 left = start + timeout_s - tb.monotonic()
                 if left <= 0:
                     raise VehicleCommandError(f"timed out after {timeout_s:g} s waiting for {what}")
@@ -260,7 +261,13 @@ class Vehicle:
         self.wait_for(lambda s: s.armed, timeout_s, "armed")
 
     def reposition(
-        self, lat_deg: float, lon_deg: float, alt_rel_m: float, speed_mps: float = -1.0
+        self,
+        lat_deg: float,
+        lon_deg: float,
+        alt_rel_m: float,
+        speed_mps: float = -1.0,
+        timeout_s: float = 1.0,
+        retries: int = 3,
     ) -> None:
         """Fly to a point and hold there: MAV_CMD_DO_REPOSITION with "change mode" (ArduCopter
         switches to GUIDED, PX4 to Hold), acknowledged. The altitude goes as metres above sea
@@ -277,6 +284,8 @@ class Vehicle:
             lat_deg,
             lon_deg,
             home[2] + alt_rel_m,
+            timeout_s=timeout_s,
+            retries=retries,
             name="DO_REPOSITION",
         )
 

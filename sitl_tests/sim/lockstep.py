@@ -82,12 +82,27 @@ class LockstepTimebase:
         return self._t_ms / 1000.0
 
     def wait(self, cond: threading.Condition, timeout_s: float, waited_s: float = 0.0) -> None:
+        """Advance the sim by a step; or, while another thread advances it, wait for that
+        grant instead (time passes for every waiter alike: one thread that keeps granting
+        must not run the clock past another whose reply is in, as on a busy machine)."""
         step = min(timeout_s, max(self.min_step_s, min(waited_s, self.max_step_s)))
         cond.release()
         try:
-            self.advance(step)
+            if self._advancing.acquire(blocking=False):
+                try:
+                    self.advance(step)
+                finally:
+                    self._advancing.release()
+            else:
+                self._join_grant()
         finally:
             cond.acquire()
+
+    def _join_grant(self) -> None:
+        """Wait until the grant another thread is waiting for has been answered."""
+        with self._cond:
+            t_ms = self._t_ms
+            self._cond.wait_for(lambda: self._t_ms != t_ms, timeout=0.05)  # wall s
 
     def sleep(self, duration_s: float) -> None:
         end_ms = self._t_ms + round(max(duration_s, 0.0) * 1000.0)
@@ -150,7 +165,9 @@ class LockstepTimebase:
                 if time.monotonic() >= next_resend:
                     self._send_grant(seq, target_ms)
                     next_resend += self.resend_s
-            self._t_ms = target_ms
+            with self._cond:
+                self._t_ms = target_ms
+                self._cond.notify_all()
 
     def _pace(self, target_ms: int) -> None:
         if self.speedup is None:
