@@ -150,6 +150,7 @@ class Companion:
         self._fixed_zones: tuple[Zone, ...] = ()  # zones from parameters and the fence file
         self._reader: StartReader | None = None  # the start's optional reads, while under way
         self.goal_enu_m: np.ndarray | None = None
+        self._home_t_s: float | None = None
         self.connecting = True  # until connect() is done (a signal then ends it at once)
         self.left = ""  # what the vehicle was left doing when the companion was stopped
 
@@ -178,8 +179,9 @@ class Companion:
             airspace_pending=self._reader is not None,
         )  # fmt: skip
         self.events.record(
-            "connected", flavor=ap.flavor, home=list(home), goal=list(self.goal_lla),
-            goal_enu_m=self.goal_enu_m, reading=self._reader is not None,
+            "connected", flavor=ap.flavor, home=list(home), home_t_s=self._home_t_s,
+            goal=list(self.goal_lla), goal_enu_m=self.goal_enu_m,
+            reading=self._reader is not None,
         )  # fmt: skip
         self.connecting = False
 
@@ -242,6 +244,8 @@ class Companion:
         pause, attempt = 1.0, 0
         while True:
             s = v.state
+            if s.home is not None and self._home_t_s is None:
+                self._home_t_s = self.clock.now_s()  # vehicle time home was first known
             if s.has_position and s.home is not None:
                 return s.home
             left = deadline - self.tb.monotonic()

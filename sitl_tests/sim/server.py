@@ -42,7 +42,7 @@ from sitl_tests.sim.hostile import Flood, spoofed
 from sitl_tests.sim.link import ClientKey, Encoder, Link
 from sitl_tests.sim.mission_server import FENCE, RALLY, MissionServer
 from sitl_tests.sim.params import Params
-from sitl_tests.sim.telemetry import HOME_POSITION, StreamTable, Telemetry
+from sitl_tests.sim.telemetry import HOME_POSITION, SYSTEM_TIME, StreamTable, Telemetry
 from sitl_tests.sim.vehicle import Vehicle
 
 log = logging.getLogger("sitl.sim")
@@ -138,6 +138,12 @@ def build_parser(prog: str | None) -> argparse.ArgumentParser:
         choices=("default", "zero"),
         default="default",
         help="'zero': no telemetry until requested, like a real ArduCopter link",
+    )
+    ap.add_argument(
+        "--minimal",
+        action="store_true",
+        help="a minimal foreign autopilot: no answer to the parameter protocol, nor to FENCE "
+        "or RALLY mission transfers, and no SYSTEM_TIME",
     )
     ap.add_argument("--log", help="also write the log to this file")
     ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING"))
@@ -327,6 +333,8 @@ class Sim:
             self.next_heartbeat_s += 1.0
             self.send(self.telemetry.heartbeat())
         for mid in self.streams.due(self.t_s):
+            if self.args.minimal and mid == SYSTEM_TIME:
+                continue
             msg = self.telemetry.build(mid)
             if msg is not None:
                 self.send(msg)
@@ -364,6 +372,10 @@ class Sim:
 
     def _dispatch(self, key: ClientKey, msg: mavlink2.MAVLink_message) -> None:
         kind = msg.get_type()
+        if self.args.minimal and (
+            kind.startswith("PARAM_") or getattr(msg, "mission_type", 0) not in (0, None)
+        ):
+            return  # --minimal: a foreign autopilot without these services (no answer at all)
         try:
             if self.server.handle(key, msg, self.t_s):
                 return
