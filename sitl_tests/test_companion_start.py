@@ -67,8 +67,8 @@ def test_the_first_checked_upload_does_not_wait_on_the_optional_reads(
     upload = next(e for e in events if e["event"] == "upload")
     airspace = next(e for e in events if e["event"] == "airspace")
     took = upload["t_vehicle_s"] - home_t
-    print(f"loss {loss:.0%}: first checked upload {took:.1f} s after HOME_POSITION; "
-          f"reads ended after {airspace['read_s']:.1f} s; missing {airspace['missing']}")  # fmt: skip
+    print(f"loss {loss:.0%}: first checked upload {took:.1f} s after HOME_POSITION; reads "
+          f"ended after {airspace['read_s']:.1f} s; missing {airspace['missing']}")  # fmt: skip
     assert upload["checked"] and upload["verified"]
     assert took <= within_s, [(e["event"], round(e["t_vehicle_s"] - home_t, 1)) for e in events]
     # Nothing of the vehicle's fence was read: said so, one entry per thing not read.
