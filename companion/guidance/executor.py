@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 import multiprocessing as mp
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any, Protocol
 
@@ -79,7 +80,10 @@ def _worker(conn: Any) -> None:
 class ProcessExecutor:
     """Plans in a worker process (module docstring)."""
 
-    def __init__(self, ready_timeout_s: float = 300.0) -> None:
+    def __init__(
+        self, ready_timeout_s: float = 300.0, interrupted: Callable[[], bool] | None = None
+    ) -> None:
+        self._interrupted = interrupted or (lambda: False)
         self._ctx = mp.get_context("spawn")
         self._ready_timeout_s = ready_timeout_s
         self._proc: Any = None
@@ -104,7 +108,14 @@ class ProcessExecutor:
         t0 = time.perf_counter()
         try:
             self._conn.send((start_enu_m, goal_enu_m, options, cfg, seed, airspace))
-            if self._conn.poll(timeout):
+            end = time.monotonic() + timeout
+            while not self._conn.poll(max(0.0, min(end - time.monotonic(), 0.1))):
+                if self._interrupted():  # the companion is stopping: no route from this plan
+                    self._stop(join_s=0.0)
+                    return _failed(options, "interrupted", time.perf_counter() - t0)
+                if time.monotonic() >= end:
+                    break
+            else:
                 answer = self._conn.recv()
                 if isinstance(answer, Exception):
                     raise answer
@@ -147,6 +158,7 @@ def _failed(options: list, reason: str, elapsed_s: float) -> RoutePlan:
     return replace(empty, reason=reason, plan_time_s=elapsed_s)
 
 
-def make_executor(kind: str) -> PlanExecutor:
-    """``planning.executor``: "process" or "inline"."""
-    return ProcessExecutor() if kind == "process" else InlineExecutor()
+def make_executor(kind: str, interrupted: Callable[[], bool] | None = None) -> PlanExecutor:
+    """``planning.executor``: "process" or "inline". ``interrupted()`` true ends a plan
+    under way in the worker (a stopping companion; the inline one plans within its budget)."""
+    return ProcessExecutor(interrupted=interrupted) if kind == "process" else InlineExecutor()

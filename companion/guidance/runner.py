@@ -192,7 +192,7 @@ class Companion:
 
         warm_up(extra=exercise_kernels)
         if self.executor is None:
-            self.executor = make_executor(self.cfg.planning.executor)
+            self.executor = make_executor(self.cfg.planning.executor, lambda: self._stop)
 
     def _find_autopilot(self, deadline: float) -> AutopilotInfo:
         """Open the link, wait for the autopilot's heartbeat; the vehicle and the mission
