@@ -152,6 +152,7 @@ def test_a_signal_ends_the_companion_within_2_s_and_leaves_the_vehicle_as_stated
     elif what.startswith("disarmed"):  # armed by the companion, still on the ground
         assert not last["armed"]
     else:
+        assert what.startswith("holding"), what
         # In flight: holding (GUIDED: where it was, or where the companion had held it), never
         # flying on along the mission unwatched.
         assert last["armed"] and last["mode"] == "GUIDED", (what, last)

@@ -34,6 +34,7 @@ from companion.guidance.machine import (
     VehicleView,
     decide,
     initial_state,
+    leave_actions,
 )
 from companion.guidance.route_planning import RoutePlan
 from companion.traffic.picture import TrafficPicture
@@ -424,3 +425,32 @@ def test_decisions_are_pure():
 
 def test_initial_state_is_settling():
     assert initial_state() == LoopState(Phase.SETTLING)
+
+
+def test_no_arming_while_the_start_reads_are_under_way_then_arms_once_they_are_done():
+    """A plan and its upload go ahead before the vehicle's fence is known; arming waits."""
+    ctx = replace(context(fly=True), airspace_pending=True)
+    s = on_ground_with_mission(ctx)
+    s, acts = decide(s, observe(12.0, vehicle()), ctx)
+    assert not io(acts) and not s.armed_by_us
+    s, acts = decide(s, observe(12.5, vehicle()), replace(ctx, airspace_pending=False))
+    assert io(acts) == [Arm()]
+
+
+def test_leaving_the_vehicle_when_stopped_depends_on_where_it_is():
+    ctx = context(fly=True)
+    s = on_ground_with_mission(ctx)
+    assert leave_actions(s, observe(12.0, vehicle()))[0] == []  # disarmed: untouched
+    s, acts = decide(s, observe(12.0, vehicle()), ctx)
+    s, acts = answer(s, ctx, 12.0, vehicle(armed=True))  # armed by us, still on the ground
+    assert s.armed_by_us
+    actions, said = leave_actions(s, observe(12.1, vehicle(armed=True)))
+    assert actions == [Disarm()] and said.startswith("disarmed")
+    # Armed by someone else on the ground: left as it is.
+    assert leave_actions(replace(s, armed_by_us=False), observe(12.1, vehicle(armed=True)))[0] == []
+    # Flying our mission: hold where it is; held already by us: left holding.
+    s, v = cruising(ctx)
+    (hold,), said = leave_actions(s, observe(30.0, v))
+    assert isinstance(hold, Hold) and np.allclose(hold.point_enu_m, v.pos_enu_m[:2])
+    assert leave_actions(replace(s, stopped=True), observe(30.0, v))[0] == []
+    assert leave_actions(replace(s, phase=Phase.LANDING), observe(30.0, v))[0] == []

@@ -623,12 +623,21 @@ class Companion:
         self.left = "untouched (the companion had not connected)"
         if self.ctx is not None and self.vehicle is not None:
             self.link.resume()
-            actions, self.left = leave_actions(self.state, self.observe())
+            obs = self.observe()
+            actions, self.left = leave_actions(self.state, obs)
             for a in actions:
                 try:
                     self._leave(a)
                 except (VehicleCommandError, LinkInterrupted) as exc:
                     self.left = f"as it was: {type(a).__name__} failed ({exc})"
+                    if not isinstance(a, Disarm) or isinstance(exc, LinkInterrupted):
+                        continue
+                    # Refused: it is leaving the ground already (its landed state lags).
+                    try:
+                        self._leave(Hold(obs.vehicle.pos_enu_m[:2].copy()))
+                        self.left = "holding where it was (it had left the ground)"
+                    except (VehicleCommandError, LinkInterrupted) as exc2:
+                        self.left += f"; Hold failed ({exc2})"
         log.warning("stopped in phase %s; the vehicle: %s", self.state.phase.value, self.left)
         self.events.record("left", phase=self.state.phase.value, vehicle=self.left)
 
