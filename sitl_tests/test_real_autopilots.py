@@ -31,6 +31,7 @@ from companion.mavlink.vehicle import Vehicle, VehicleCommandError
 from companion.mavlink.verify import mission_differences
 from sitl_tests.relay import Relay
 from sitl_tests.sim import autopilots
+from sitl_tests.sim.autopilots import DEFAULT_HOME
 
 SPEEDUP = 5.0
 FLAVORS = ["ardupilot", "px4"]
@@ -273,8 +274,15 @@ def test_a_fenced_flight_keeps_out_of_the_exclusion_zone(tmp_path, flavor):
     )  # fmt: skip
     _check_flight(summary, truth, events)
     airspace = next(e for e in events if e["event"] == "airspace")
+    connected = next(e for e in events if e["event"] == "connected")
     assert len(airspace["zones"]) == 1  # read back from the autopilot
-    assert np.allclose(airspace["rally_enu_m"], rally, atol=0.5), airspace["rally_enu_m"]
+    # The rally points were put in the frame of DEFAULT_HOME (the simulated vehicle's true
+    # position); the companion's frame is the vehicle's first HOME_POSITION, which PX4 moves
+    # while disarmed with its position estimate (measured: 0.1-0.5 m from message to message,
+    # 1.3 m once on a busy machine; fixed at arming). Compare them in one frame.
+    put = [EnuFrame(*connected["home"]).to_enu(*EnuFrame(*DEFAULT_HOME).to_lla(
+        np.array([e, n, 0.0])))[:2] for e, n in rally]  # fmt: skip
+    assert np.allclose(airspace["rally_enu_m"], put, atol=0.5), (airspace["rally_enu_m"], put)
     assert airspace["alt_max_rel_m"] == pytest.approx(100.0)  # FENCE_ALT_MAX / GF_MAX_VER_DIST
     texts = [t for r in truth for t in r.get("statustext", [])]
     # ArduCopter says "PreArm: Fence enabled, need position estimate" until its EKF has a
