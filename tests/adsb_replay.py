@@ -45,13 +45,16 @@ class Samples:
     ``dt`` (n,) s from the track's state to the report; ``err`` (n, 2) report minus predicted
     mean (ENU m); ``base`` (n, 2, 2) the propagated estimate covariance (F P F^T, no process
     noise); ``r`` (n, 2, 2) the report's covariance; ``speed`` (n,) the track's speed bound
-    when it predicted (m/s, ``tracking.speed_bound_mps``)."""
+    when it predicted (m/s, ``tracking.speed_bound_mps``); ``accel`` (n,) how fast its
+    estimated velocity had been changing: |v(t) - v(t - d)| / d over the last 5-20 s (m/s^2,
+    NaN without an estimate that long before)."""
 
     dt: np.ndarray
     err: np.ndarray
     base: np.ndarray
     r: np.ndarray
     speed: np.ndarray
+    accel: np.ndarray
 
     def nis(
         self,
@@ -88,7 +91,7 @@ class Replay:
                 outcomes[k] += v
         return Replay(
             {label: Samples(*(np.concatenate([getattr(x, f) for x in parts])
-                              for f in ("dt", "err", "base", "r", "speed")))
+                              for f in ("dt", "err", "base", "r", "speed", "accel")))
              for label, parts in out.items()},
             dict(outcomes),
         )  # fmt: skip
@@ -229,7 +232,13 @@ def _replay_segment(
     interval = float(np.median(np.diff(seg.t_s)))
     tol = max(0.6, 0.5 * interval)
     rows: dict[str, list] = defaultdict(list)
+    made = np.array(sorted(predictions))
     for j, obs in predictions.items():
+        back = made[(t[made] <= t[j] - 5.0) & (t[made] >= t[j] - 20.0)]
+        accel = np.nan
+        if back.size:
+            i = int(back[np.argmin(np.abs(t[back] - (t[j] - 10.0)))])
+            accel = float(np.hypot(*(obs.state[2:] - predictions[i].state[2:]))) / (t[j] - t[i])
         targets = [("next", j + 1)] if j + 1 < len(seg) else []
         for h in horizons_s:
             k = int(np.argmin(np.abs(t - (t[j] + h))))
@@ -239,7 +248,8 @@ def _replay_segment(
         speed = speed_bound_mps(obs.state[2:], obs.state_cov[2:, 2:])
         for label, k in targets:
             mean, cov = bare.predict(np.array([t[k] - t[j]]))
-            rows[label].append((t[k] - t[j] - obs.t0_s, pos[k, :2] - mean[0], cov[0], speed))
+            rows[label].append((t[k] - t[j] - obs.t0_s, pos[k, :2] - mean[0], cov[0], speed,
+                                accel))  # fmt: skip
     samples = {
         label: Samples(
             np.array([x[0] for x in got]),
@@ -247,6 +257,7 @@ def _replay_segment(
             np.array([x[2] for x in got]).reshape(-1, 2, 2),
             np.broadcast_to(r, (len(got), 2, 2)).copy(),
             np.array([x[3] for x in got]),
+            np.array([x[4] for x in got]),
         )
         for label, got in rows.items()
     }

@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 import multiprocessing as mp
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any, Protocol
 
@@ -79,7 +80,10 @@ def _worker(conn: Any) -> None:
 class ProcessExecutor:
     """Plans in a worker process (module docstring)."""
 
-    def __init__(self, ready_timeout_s: float = 300.0) -> None:
+    def __init__(
+        self, ready_timeout_s: float = 300.0, interrupted: Callable[[], bool] | None = None
+    ) -> None:
+        self._interrupted = interrupted or (lambda: False)
         self._ctx = mp.get_context("spawn")
         self._ready_timeout_s = ready_timeout_s
         self._proc: Any = None
@@ -104,7 +108,14 @@ class ProcessExecutor:
         t0 = time.perf_counter()
         try:
             self._conn.send((start_enu_m, goal_enu_m, options, cfg, seed, airspace))
-            if self._conn.poll(timeout):
+            end = time.monotonic() + timeout
+            while not self._conn.poll(max(0.0, min(end - time.monotonic(), 0.1))):
+                if self._interrupted():  # the companion is stopping: no route from this plan
+                    self._stop(join_s=0.0)
+                    return _failed(options, "interrupted", time.perf_counter() - t0)
+                if time.monotonic() >= end:
+                    break
+            else:
                 answer = self._conn.recv()
                 if isinstance(answer, Exception):
                     raise answer
@@ -121,14 +132,14 @@ class ProcessExecutor:
         self._stop()
         self._start()
 
-    def _stop(self) -> None:
+    def _stop(self, join_s: float = 2.0) -> None:
         if self._proc is None:
             return
         try:
             self._conn.send(None)
         except (OSError, BrokenPipeError):
             pass
-        self._proc.join(timeout=2.0)
+        self._proc.join(timeout=join_s)
         if self._proc.is_alive():
             self._proc.kill()
             self._proc.join()
@@ -136,7 +147,9 @@ class ProcessExecutor:
         self._proc = self._conn = None
 
     def close(self) -> None:
-        self._stop()
+        """End the worker: at once after its plan in hand (a stopping companion ends within
+        2 s; a plan takes its budget, 0.1 s by default), killed past 0.5 s."""
+        self._stop(join_s=0.5)
 
 
 def _failed(options: list, reason: str, elapsed_s: float) -> RoutePlan:
@@ -145,6 +158,7 @@ def _failed(options: list, reason: str, elapsed_s: float) -> RoutePlan:
     return replace(empty, reason=reason, plan_time_s=elapsed_s)
 
 
-def make_executor(kind: str) -> PlanExecutor:
-    """``planning.executor``: "process" or "inline"."""
-    return ProcessExecutor() if kind == "process" else InlineExecutor()
+def make_executor(kind: str, interrupted: Callable[[], bool] | None = None) -> PlanExecutor:
+    """``planning.executor``: "process" or "inline". ``interrupted()`` true ends a plan
+    under way in the worker (a stopping companion; the inline one plans within its budget)."""
+    return ProcessExecutor(interrupted=interrupted) if kind == "process" else InlineExecutor()
