@@ -11,7 +11,9 @@ share of real reports rejected (used by no track of their address: "rej%") and t
 their track's gate ("gate%": rejected, or taken only because the track's own reports explained
 them, so the prediction did not hold them), and the NIS of predictions at the next report,
 10 s, 15 s and 30 s ahead: its mean (2 when consistent) and the share beyond the chi-square(2)
-99 % point (1 % when consistent; the planner's risk domains need the tail).
+99 % point (1 % when consistent; the planner's risk domains need the tail). Predictions made
+while an aircraft was on the ground (recorded altitude 0: ADS-B surface reports, taxiing) are
+left out: the models are for airborne traffic.
 
 Rows per kind:
 
@@ -39,20 +41,21 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # tests/ is not installed
 
 from companion.config import Manoeuvre, TrackingConfig  # noqa: E402
-from companion.traffic.tracking import manoeuvre_sigma_at  # noqa: E402
 from planner.obstacles import manoeuvre_variance  # noqa: E402
 from tests.adsb_replay import CHI2_2_99, Replay, Samples, recordings, replay, summary  # noqa: E402
 
-HORIZONS = ("next", "10s", "15s", "30s")
-CHECKED = ("next", "10s", "15s")  # up to the committed horizon (planning.committed_horizon_s)
+HORIZONS = ("next", "10s", "15s", "tc", "30s")
+# Up to the committed horizon (planning.committed_horizon_s) after the next report.
+CHECKED = ("next", "10s", "15s", "tc")
 PRED_Q = (0.0, 0.5, 1.0, 2.0)
-SIGMA = (2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
+SIGMA = (2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 12.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0, 50.0, 60.0)
 TAU = (5.0, 10.0, 15.0, 20.0, 30.0)
 # The allowance bounded by kinematics (config.Manoeuvre): REST_SIGMA at rest for every kind (a
 # target at rest hovers or is on the ground, whatever its label: extrapolated, no recording
 # holds one), rising with the speed bound to sigma at full speed (None: sigma at any speed).
 REST_SIGMA = 4.0
 FULL_SPEED = (None, 30.0, 60.0, 90.0, 120.0)
+STEADY_ACCEL = 0.5  # m/s^2: a track whose velocity changed less over the last 10 s is steady
 KIND_NAMES = {7: "rotorcraft", 9: "glider", 1: "light", 3: "airliner", 0: "patrol",
               -1: "any"}  # fmt: skip
 
@@ -81,7 +84,8 @@ def model_of(cfg: TrackingConfig, emitter: int) -> tuple:
     if q is None:
         q = cfg.accel_psd_by_emitter.get(key, cfg.accel_psd_m2ps3)
     m = cfg.manoeuvre.get(key, Manoeuvre(0.0, 0.0))
-    return q, m.sigma_mps, m.tau_s, m.hover_sigma_mps, m.full_speed_mps
+    return (q, m.sigma_mps, m.tau_s, m.hover_sigma_mps, m.full_speed_mps, m.steady_sigma_mps,
+            m.steady_accel_mps2)  # fmt: skip
 
 
 def as_emitter(group: int) -> int | None:
@@ -95,6 +99,8 @@ def describe(model: tuple | None) -> str:
         return "none in the grid"
     q, sigma, tau, *rest = model
     text = f"q {q:g}, OU {sigma:g}/{tau:g}"
+    if len(rest) > 2 and rest[2] is not None:
+        text += f", steady {rest[2]:g}"
     if rest and rest[0] is not None:
         text += f" ({rest[0]:g} at rest, full at {rest[1]:g})"
     return text
@@ -112,28 +118,56 @@ def cells(rep: Replay, model: tuple | None) -> list[str]:
     return out
 
 
-def best_model(samples: dict[str, Samples]) -> tuple | None:
-    """The prediction model (q, sigma, tau, rest sigma, full speed) with every tail <= 1 % up
-    to the committed horizon and the smallest mean predicted variance at 10 s and 15 s, or
-    None."""
+def best_model(samples: dict[str, Samples], classes: bool = True) -> tuple | None:
+    """The prediction model (``config.Manoeuvre``'s fields after the white q: q, sigma, tau,
+    rest sigma, full speed, steady sigma, steady acceleration) with every tail <= 1 % up to
+    the committed horizon and the smallest mean predicted variance at 10 s and 15 s, or None.
+    With ``classes`` the tracks that have been flying steadily (``STEADY_ACCEL``) and the
+    others each get the smallest sigma that holds their own tails (q, tau, the speed
+    dependence shared)."""
     best = None
-    for q, sigma, tau, full in itertools.product(PRED_Q, SIGMA, TAU, FULL_SPEED):
-        if full is not None and sigma <= REST_SIGMA:
-            continue
-        model = (q, sigma, tau) if full is None else (q, sigma, tau, REST_SIGMA, full)
-        if any(np.mean(samples[h].nis(*model) > CHI2_2_99) > 0.01 for h in CHECKED):
-            continue
-        size = 0.0
-        for h in ("10s", "15s"):
-            smp = samples[h]
-            allowance = manoeuvre_sigma_at(sigma, model[3] if full else None, full or 0.0,
-                                           smp.speed)  # fmt: skip
-            size += float(
-                np.mean(q * smp.dt**3 / 3 + allowance**2 * manoeuvre_variance(smp.dt, 1.0, tau))
-            )
-        if best is None or size < best[0]:
-            best = (size, model)
+    for q, tau, full in itertools.product(PRED_Q, TAU, FULL_SPEED):
+        rest = None if full is None else REST_SIGMA
+        split = {h: samples[h].steady(STEADY_ACCEL) for h in samples} if classes else None
+        picked, size = [], 0.0
+        for part in (True, False) if classes else (None,):
+            sub = {h: s if part is None else s.subset(split[h] == part) for h, s in samples.items()}
+            found = _smallest_sigma(sub, q, tau, rest, full or 0.0)
+            if found is None:
+                break
+            picked.append(found)
+            for h in ("10s", "15s"):
+                smp = sub[h]
+                allowance = smp.allowance(found, rest, full or 0.0)
+                size += float(np.sum(q * smp.dt**3 / 3 + allowance**2
+                                     * manoeuvre_variance(smp.dt, 1.0, tau)))  # fmt: skip
+        else:
+            sigma = picked[-1]
+            steady = picked[0] if classes else None
+            model = (q, sigma, tau, rest, full or 0.0, steady, STEADY_ACCEL)
+            if best is None or size < best[0]:
+                best = (size, model)
     return None if best is None else best[1]
+
+
+def _smallest_sigma(samples: dict[str, Samples], q: float, tau: float, rest: float | None,
+                    full: float) -> float | None:  # fmt: skip
+    """The smallest grid sigma whose tails are all <= 1 % (they fall as sigma grows: a
+    bisection over the grid), or None."""
+
+    def holds(sigma: float) -> bool:
+        model = (q, sigma, tau, rest, full)
+        return all(np.mean(samples[h].nis(*model) > CHI2_2_99) <= 0.01 for h in CHECKED
+                   if h in samples and len(samples[h].dt))  # fmt: skip
+
+    grid = [s for s in SIGMA if rest is None or s > rest]
+    if not grid or not holds(grid[-1]):
+        return None
+    lo, hi = -1, len(grid) - 1  # grid[hi] holds, grid[lo] does not (or is below the grid)
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if holds(grid[mid]) else (mid, hi)
+    return grid[hi]
 
 
 def held_out(recs: list, emitter: int, base: dict[str, Replay]) -> list[tuple]:
@@ -146,7 +180,7 @@ def held_out(recs: list, emitter: int, base: dict[str, Replay]) -> list[tuple]:
         model = best_model(train.samples)
         test = base[rec.name]
         if model is not None:
-            test = replay(rec, configured(emitter, model), emitter=as_emitter(emitter))
+            test = replay(rec, configured(emitter, model), emitter=as_emitter(emitter)).airborne()
         folds.append((rec.name, model, test))
     return folds
 
@@ -187,17 +221,19 @@ def main() -> None:
         kind = KIND_NAMES.get(emitter, f"type {emitter}")
         if args.kind and kind not in args.kind:
             continue
-        base = {r.name: replay(r, defaults, emitter=as_emitter(emitter)) for r in recs}
+        base = {r.name: replay(r, defaults, emitter=as_emitter(emitter)).airborne() for r in recs}
         every = Replay.merge(list(base.values()))
         if args.white:
-            rep = Replay.merge([replay(r, white(0.5), emitter=as_emitter(emitter)) for r in recs])
+            rep = Replay.merge([replay(r, white(0.5), emitter=as_emitter(emitter)).airborne()
+                                for r in recs])  # fmt: skip
             print(line(kind, "white q=0.5", cells(rep, (0.5, 0.0, 0.0))))
         shipped = model_of(defaults, emitter)
         print(line(kind, f"shipped: {describe(shipped)}", cells(every, shipped)))
         fitted = best_model(every.samples)
         if fitted is not None:
             refit = Replay.merge([replay(r, configured(emitter, fitted),
-                                         emitter=as_emitter(emitter)) for r in recs])  # fmt: skip
+                                         emitter=as_emitter(emitter)).airborne()
+                                  for r in recs])  # fmt: skip
             print(line(kind, f"fitted: {describe(fitted)}", cells(refit, fitted)))
         else:
             print(line(kind, "fitted: no model in the grid holds 1 %", []))

@@ -12,7 +12,11 @@ separation over the protected radius, loss-of-separation runs with the 95 % Clop
 interval of the rate, and the time spent without a checked route.
 
     python bench/campaign.py [--seeds 5] [--geometry NAME ...] [--json out.json]
-                             [--risk-model ellipse|halfplane]
+                             [--risk-model ellipse|halfplane] [--emitter TYPE]
+
+``--emitter`` reports every ADS-B intruder with that emitter type (the geometries' own are
+UAVs, 14, and one helicopter, 7): 1 flies them as light aircraft, 0 as traffic without a
+category, as most real targets are.
 
 What the risk bound promises (README, "The guarantee"): at each plan, P(a loss of separation
 within the committed horizon) <= Delta under the tracker's predictions. A whole flight spans
@@ -277,6 +281,13 @@ def main() -> int:
     p.add_argument("--json", help="write every run's figures here")
     p.add_argument("--risk-model", choices=RISK_MODELS, default=PlanningConfig.risk_model,
                    help="planning.risk_model (planner/chance.py)")  # fmt: skip
+    p.add_argument(
+        "--emitter",
+        type=int,
+        default=None,
+        help="report every ADS-B intruder with this emitter type instead of the geometry's "
+        "(1: light aircraft, 0: no category, 7: rotorcraft, 14: UAV)",
+    )
     args = p.parse_args()
     logging.basicConfig(level=logging.ERROR)
     cfg = CompanionConfig()
@@ -289,7 +300,12 @@ def main() -> int:
         runs[name] = []
         for seed in range(args.seeds):
             rng = np.random.default_rng([seed, sorted(GEOMETRIES).index(name)])
-            r = fly(GEOMETRIES[name](rng), seed, cfg, args.max_s)
+            traffic = GEOMETRIES[name](rng)
+            if args.emitter is not None:
+                for intruder in traffic["intruders"]:
+                    if intruder["kind"] == "adsb":
+                        intruder["emitter_type"] = args.emitter
+            r = fly(traffic, seed, cfg, args.max_s)
             runs[name].append(r)
             print(
                 f"  {name:15s} seed {seed}: reached {r['reached']!s:5} time "

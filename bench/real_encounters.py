@@ -69,7 +69,9 @@ def encounter(rec: Recording, spec: dict, rng: np.random.Generator):
     """One encounter (module docstring) of ``rec`` degraded as ``spec`` says, or None."""
     keys = {k: v for k, v in spec.items() if k != "dropouts"}
     dropout = DROPOUT_S if spec.get("dropouts") == "before the meeting" else None
-    north = float(rng.uniform(300.0, 500.0))
+    # A dropout ends 10 s before the meeting: meet further along the route, so that the
+    # aircraft is heard for 35 s or more before it (a 0.1 Hz source: three reports).
+    north = float(rng.uniform(550.0, 700.0) if dropout else rng.uniform(300.0, 500.0))
     return place_recording(rec, DATA / f"{rec.name}.json.gz", north, rng, MISSION, AFTER_S,
                            dropout, **keys)  # fmt: skip
 

@@ -156,6 +156,9 @@ class IntakeConfig:
     """Noise of GLOBAL_POSITION_INT from other MAVLink vehicles (it has no accuracy fields)."""
     utm_min_sigma_m: float = 1.0
     """Floor on UTM_GLOBAL_POSITION h_acc/v_acc; a zero (unknown) accuracy uses mavlink_noise."""
+    min_list_radius_m: float = 10000.0
+    """ArduPilot forwards no ADS-B traffic beyond its ADSB_LIST_RADIUS (2 km by default on
+    Copter): the companion reads it at start and warns when it is below this (m)."""
     adsb_time_sigma_s: float = 1.0
     """Std (s) of an ADS-B report's time as its position's time. A receiver stamps reports when
     it hears them, but a ground network or UTM service resends state vectors whose row time is
@@ -183,24 +186,40 @@ class Manoeuvre:
     set it equal to sigma_mps): the std at rest, rising linearly with the track's speed bound
     to sigma_mps at ``full_speed_mps`` (m/s) and above
     (``companion.traffic.tracking.manoeuvre_sigma_at``). A hovering helicopter does not turn
-    its velocity round as one at 60 m/s does. A track with no velocity measured is fast by the
+    its velocity round as one at 60 m/s does, and an aircraft reported at rest hovers or is on
+    the ground, whatever its category says. A track with no velocity measured is fast by the
     bound only while ``init_speed_sigma_mps`` is at least full_speed_mps / 2."""
     full_speed_mps: float = 0.0
+    steady_sigma_mps: float | None = None
+    """The allowance at full speed (m/s; at rest ``hover_sigma_mps`` as above) of a track that
+    has been flying steadily: its estimated velocity changed by at most
+    ``steady_accel_mps2`` per second over the last 5-20 s (``Track.recent_accel_mps2``).
+    None (in TOML: equal to sigma_mps): sigma_mps whatever the track did. Real aircraft that
+    have just been turning turn more (README, "Tracking traffic")."""
+    steady_accel_mps2: float = 0.5
+    max_speed_mps: float | None = None
+    """The fastest this kind flies (m/s; None: no limit). A track known to be faster (its
+    speed estimate less two sigma above it: a "UAV" at 60 m/s) is not this kind, whatever its
+    category says: it gets the "default" model."""
 
 
 def _default_manoeuvres() -> dict[str, Manoeuvre]:
     # Keys: "default", "mavlink" (MAVLink vehicles), or an ADSB_EMITTER_TYPE number as a string.
-    # 7, 9 and 1 are calibrated on real ADS-B (bench/adsb_consistency.py, README "Motion models
-    # on real traffic"): the smallest model whose 99 % ellipses hold 99 % of the later reports
-    # up to the committed horizon (15 s). "default" (any other emitter type) is the largest of
-    # them. 14 and "mavlink" are calibrated on the simulated intruders only.
+    # 7, 9, 1 and 3 are calibrated on real ADS-B (bench/adsb_consistency.py, README "Motion
+    # models on real traffic"): per kind the smallest model whose 99 % ellipses hold 99 % of the
+    # later reports up to the committed horizon (15 s), held out one recording at a time. Every
+    # kind's allowance is bounded by what it is seen to do: 4 m/s at rest (hovering, or on the
+    # ground, whatever the category says), rising with the speed bound to the full allowance;
+    # smaller for a track that has been flying steadily. "default" (any other emitter type, and
+    # none) is fitted on every recording reported without a category. 14 and "mavlink" are
+    # calibrated on the simulated intruders only.
     return {
         "default": Manoeuvre(20.0, 15.0),
-        # rotorcraft: air-ambulance helicopters; slow ones from their two landings (README)
-        "7": Manoeuvre(15.0, 20.0, hover_sigma_mps=4.0, full_speed_mps=15.0),
-        "9": Manoeuvre(20.0, 10.0),  # glider: circling in thermals
-        "1": Manoeuvre(20.0, 15.0),  # light: calibration flights (racetracks, turns)
-        "14": Manoeuvre(3.0, 10.0),  # UAV
+        "7": Manoeuvre(15.0, 30.0, 4.0, 30.0, steady_sigma_mps=10.0),  # air ambulances
+        "9": Manoeuvre(25.0, 10.0, 4.0, 30.0),  # gliders, circling in thermals
+        "1": Manoeuvre(50.0, 20.0, 4.0, 90.0, steady_sigma_mps=25.0),  # survey, calibration
+        "3": Manoeuvre(35.0, 5.0, 4.0, 120.0),  # airliners (noisy positions)
+        "14": Manoeuvre(3.0, 10.0, max_speed_mps=40.0),  # UAV
         "mavlink": Manoeuvre(2.0, 10.0),
     }
 
@@ -208,11 +227,11 @@ def _default_manoeuvres() -> dict[str, Manoeuvre]:
 def _calibrated_filter_q() -> dict[str, float]:
     # Filter q (m^2/s^3) of the kinds calibrated on real ADS-B; 14 and "mavlink" use
     # accel_psd_m2ps3.
-    return {"default": 2.0, "1": 2.0, "7": 2.0, "9": 2.0}
+    return {"default": 2.0, "1": 2.0, "3": 2.0, "7": 2.0, "9": 2.0}
 
 
 def _calibrated_prediction_q() -> dict[str, float]:
-    return {"default": 1.0, "1": 0.0, "7": 1.0, "9": 0.0}
+    return {"default": 1.0, "1": 0.0, "3": 0.0, "7": 0.0, "9": 0.0}
 
 
 @dataclass
@@ -295,6 +314,11 @@ class TrackingConfig:
     (``Track.hovering``). 0: means always drift on; without a committed horizon
     (``planning.committed_horizon_s``) nothing is capped and nothing stops. The guarantee's
     horizon is unchanged (planner/chance.py)."""
+    ground_types: list[int] = field(default_factory=lambda: [17, 18])
+    """ADS-B emitter types on the ground (surface emergency and service vehicles): not an
+    airborne threat where the route is at altitude (``TrackManager.set_ground_points``). Only
+    the category decides: ADSB_VEHICLE has no on-ground flag, and ADS-B altitude noise (15 m,
+    more for pressure altitude) cannot tell a target at 0 m from one at the route's 30 m."""
     hover_speed_mps: float = 3.0
     """The speed bound (m/s, ``tracking.speed_bound_mps``: estimate plus two sigma) below which
     a track may be taken to hover: one whose velocity is not known yet (position-only reports)
@@ -564,6 +588,7 @@ def validate(cfg: CompanionConfig, where: str = "config") -> None:
         "tracking.coast_intervals": tracking.coast_intervals,
         "tracking.reconfirm_s": tracking.reconfirm_s,
         "intake.adsb_time_sigma_s": intake.adsb_time_sigma_s,
+        "intake.min_list_radius_m": intake.min_list_radius_m,
         "intake.utm_time_sigma_s": intake.utm_time_sigma_s,
     }
     if tracking.predict_accel_psd_m2ps3 is not None:
@@ -586,6 +611,17 @@ def validate(cfg: CompanionConfig, where: str = "config") -> None:
                     f"{where}: tracking.manoeuvre.{kind}.full_speed_mps must be > 0 with "
                     f"hover_sigma_mps, got {m.full_speed_mps}"
                 )
+    for kind, m in tracking.manoeuvre.items():
+        if m.steady_sigma_mps is not None and not (
+            (m.hover_sigma_mps or 0.0) <= m.steady_sigma_mps <= m.sigma_mps
+        ):
+            raise ConfigError(
+                f"{where}: tracking.manoeuvre.{kind}.steady_sigma_mps ({m.steady_sigma_mps}) "
+                "must lie between hover_sigma_mps and sigma_mps"
+            )
+        non_negative[f"tracking.manoeuvre.{kind}.steady_accel_mps2"] = m.steady_accel_mps2
+        if m.max_speed_mps is not None:
+            non_negative[f"tracking.manoeuvre.{kind}.max_speed_mps"] = m.max_speed_mps
     for table in ("accel_psd_by_emitter", "predict_accel_psd_by_emitter"):
         for k, v in getattr(tracking, table).items():
             non_negative[f"tracking.{table}.{k}"] = v

@@ -206,14 +206,16 @@ def test_a_timed_mission_is_flown_as_timed(sitl, flavor):
     assert np.median(speed[fast_leg]) > 8.0
 
 
-def _parked_traffic(tmp_path: Path) -> str:
-    """An ADS-B UAV hovering on the straight route, 300 m north of home, from boot."""
+def _parked_traffic(tmp_path: Path, emitter: int) -> str:
+    """An ADS-B target at speed 0 on the straight route, 300 m north of home at the route's
+    altitude, from boot, reported at 2 Hz with emitter type ``emitter`` (1: LIGHT, a fixed-wing
+    that cannot sit still there: the reports say it hovers, whatever its label; 0: none)."""
     doc = {
         "times_from": "boot",
         "intruders": [
-            {"kind": "adsb", "icao": "ABCDEF", "callsign": "PARKED", "emitter_type": 14,
+            {"kind": "adsb", "icao": "ABCDEF", "callsign": "PARKED", "emitter_type": emitter,
              "start_enu_m": [0.0, 300.0, 30.0], "vel_enu_mps": [0.0, 0.0, 0.0],
-             "rate_hz": 1.0, "pos_noise_m": 3.0, "alt_noise_m": 3.0, "vel_noise_mps": 0.2}
+             "rate_hz": 2.0, "pos_noise_m": 3.0, "alt_noise_m": 3.0, "vel_noise_mps": 0.2}
         ],
     }  # fmt: skip
     path = tmp_path / "parked.json"
@@ -232,13 +234,17 @@ def _check_flight(summary: dict, truth: list[dict], events: list[dict]) -> None:
 
 
 @pytest.mark.parametrize("flavor", FLAVORS)
-@pytest.mark.parametrize("encounter", ["parked", "crossing"])
+@pytest.mark.parametrize("encounter", ["parked-light", "parked-none", "crossing"])
 def test_companion_flies_to_the_goal_around_an_intruder(tmp_path, flavor, encounter):
     """``ccrrt demo --autopilot <flavor>-sitl``: take off, go around the intruder, land at the
-    goal (800 m north), the true separation at least the protected radius throughout."""
+    goal (700 or 800 m north), the true separation at least the protected radius throughout.
+    Parked: a LIGHT aircraft, or a target without a category, at speed 0 on the route 300 m
+    ahead (the issue's "never took off": a light aircraft's full manoeuvre allowance made the
+    goal unreachable; the observed speed bounds it now)."""
     _needs(flavor)
-    if encounter == "parked":
-        scenario = DemoScenario(_parked_traffic(tmp_path), (0.0, 700.0), flavor)
+    if encounter.startswith("parked"):
+        emitter = 1 if encounter == "parked-light" else 0
+        scenario = DemoScenario(_parked_traffic(tmp_path, emitter), (0.0, 700.0), flavor)
     else:
         scenario = "crossing"
     summary, truth, events, _ = run_demo(

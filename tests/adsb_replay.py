@@ -6,8 +6,9 @@ between the report and the prediction made at an earlier report, Sigma_pred the 
 position covariance and R the report's (the intake's noise for the emitter). For a consistent
 model NIS is chi-square with 2 degrees of freedom: mean 2, 1 % beyond 9.21.
 
-Horizons: "next" (the next report, 1-10 s on), and ``h`` seconds (the report nearest to t + h,
-within half the recording's median report interval, or 0.6 s). The predictions are the
+Horizons: "next" (the next report, 1-10 s on), ``h`` seconds (the report nearest to t + h,
+within half the recording's median report interval, or 0.6 s), and "tc": the committed horizon
+(15 s) after the next report, how far a route checked just before that report is predicted. The predictions are the
 planner's: the confirmed track's obstacle from ``TrackManager.obstacles`` (the white-noise q
 of predictions plus the manoeuvre model), uncapped. A recording is cut at gaps longer than the
 tracker's ``delete_after_s`` (the track would have been deleted), and each piece gets a fresh
@@ -27,7 +28,7 @@ from companion.config import IntakeConfig, TrackingConfig
 from companion.mavlink.clock import VehicleClock
 from companion.traffic.intake import TrafficIntake
 from companion.traffic.track_manager import TrackManager
-from companion.traffic.tracking import manoeuvre_sigma_at, speed_bound_mps
+from companion.traffic.tracking import speed_bound_mps
 from planner.obstacles import manoeuvre_variance
 from sitl_tests.sim.recording import Recording, load_recording
 from sitl_tests.sim.traffic import replay_reports
@@ -36,6 +37,8 @@ from tests.traffic_messages import adsb, global_position
 DATA = Path(__file__).resolve().parent / "data" / "adsb"
 CHI2_2_99 = 9.2103
 _NOT_OUTCOMES = ("restart", "velocity_distrusted")  # counted beside the intake's outcomes
+SAMPLE_FIELDS = ("dt", "err", "base", "r", "speed", "accel", "ground")
+COMMITTED_S = 15.0  # planning.committed_horizon_s
 
 
 @dataclass
@@ -47,7 +50,9 @@ class Samples:
     noise); ``r`` (n, 2, 2) the report's covariance; ``speed`` (n,) the track's speed bound
     when it predicted (m/s, ``tracking.speed_bound_mps``); ``accel`` (n,) how fast its
     estimated velocity had been changing: |v(t) - v(t - d)| / d over the last 5-20 s (m/s^2,
-    NaN without an estimate that long before)."""
+    NaN without an estimate that long before); ``ground`` (n,) the aircraft was on the ground
+    when it predicted (its recorded altitude 0: ADS-B surface reports), which the airborne
+    models are not fitted on."""
 
     dt: np.ndarray
     err: np.ndarray
@@ -55,6 +60,7 @@ class Samples:
     r: np.ndarray
     speed: np.ndarray
     accel: np.ndarray
+    ground: np.ndarray
 
     def nis(
         self,
@@ -63,14 +69,39 @@ class Samples:
         tau_s: float,
         hover_sigma_mps: float | None = None,
         full_speed_mps: float = 0.0,
+        steady_sigma_mps: float | None = None,
+        steady_accel_mps2: float = 0.5,
     ) -> np.ndarray:
-        """NIS of each sample for a prediction model (white q and OU manoeuvre, per axis; with
-        ``hover_sigma_mps`` the manoeuvre std depends on the speed, ``config.Manoeuvre``)."""
-        sigma = manoeuvre_sigma_at(sigma_mps, hover_sigma_mps, full_speed_mps, self.speed)
+        """NIS of each sample for a prediction model (white q and OU manoeuvre, per axis; the
+        manoeuvre std depends on the speed with ``hover_sigma_mps`` and on the track's recent
+        acceleration with ``steady_sigma_mps``: ``config.Manoeuvre``)."""
+        sigma = self.allowance(sigma_mps, hover_sigma_mps, full_speed_mps, steady_sigma_mps,
+                               steady_accel_mps2)  # fmt: skip
         unit = manoeuvre_variance(self.dt, 1.0, tau_s)  # zeros for tau_s = 0
         extra = accel_psd * self.dt**3 / 3.0 + sigma**2 * unit
         cov = self.base + self.r + extra[:, None, None] * np.eye(2)
         return np.einsum("ni,ni->n", self.err, np.linalg.solve(cov, self.err[..., None])[..., 0])
+
+    def steady(self, steady_accel_mps2: float) -> np.ndarray:
+        """Which samples a track flying steadily made (``Track.recent_accel_mps2``)."""
+        return np.nan_to_num(self.accel, nan=np.inf) <= steady_accel_mps2
+
+    def allowance(
+        self, sigma_mps: float, hover_sigma_mps: float | None = None, full_speed_mps: float = 0.0,
+        steady_sigma_mps: float | None = None, steady_accel_mps2: float = 0.5,
+    ) -> np.ndarray:  # fmt: skip
+        """The manoeuvre std of each sample's prediction (m/s), as ``Track.manoeuvre_sigma``."""
+        sigma = np.full(len(self.dt), float(sigma_mps))
+        if steady_sigma_mps is not None:
+            sigma[self.steady(steady_accel_mps2)] = steady_sigma_mps
+        if hover_sigma_mps is None:
+            return sigma
+        return hover_sigma_mps + (sigma - hover_sigma_mps) * np.minimum(
+            self.speed / full_speed_mps, 1.0
+        )
+
+    def subset(self, mask: np.ndarray) -> Samples:
+        return Samples(*(getattr(self, f)[mask] for f in SAMPLE_FIELDS))
 
 
 @dataclass
@@ -91,10 +122,14 @@ class Replay:
                 outcomes[k] += v
         return Replay(
             {label: Samples(*(np.concatenate([getattr(x, f) for x in parts])
-                              for f in ("dt", "err", "base", "r", "speed", "accel")))
+                              for f in SAMPLE_FIELDS))
              for label, parts in out.items()},
             dict(outcomes),
         )  # fmt: skip
+
+    def airborne(self) -> Replay:
+        """The same replay with only the predictions made in the air (``Samples.ground``)."""
+        return Replay({h: s.subset(~s.ground) for h, s in self.samples.items()}, self.outcomes)
 
     @property
     def reports(self) -> int:
@@ -249,7 +284,7 @@ def _replay_segment(
         for label, k in targets:
             mean, cov = bare.predict(np.array([t[k] - t[j]]))
             rows[label].append((t[k] - t[j] - obs.t0_s, pos[k, :2] - mean[0], cov[0], speed,
-                                accel))  # fmt: skip
+                                accel, bool(seg.alt_m[j] <= 0.0)))  # fmt: skip
     samples = {
         label: Samples(
             np.array([x[0] for x in got]),
@@ -258,6 +293,7 @@ def _replay_segment(
             np.broadcast_to(r, (len(got), 2, 2)).copy(),
             np.array([x[3] for x in got]),
             np.array([x[4] for x in got]),
+            np.array([x[5] for x in got], dtype=bool),
         )
         for label, got in rows.items()
     }

@@ -39,6 +39,7 @@ import pytest
 from filterpy.common import Q_continuous_white_noise
 from scipy.stats import chi2
 
+from companion.config import Manoeuvre
 from companion.traffic.measurement import Measurement
 from companion.traffic.tracking import (
     HORIZONTAL,
@@ -205,8 +206,7 @@ def test_the_manoeuvre_allowance_rises_with_the_speed_bound_to_its_full_value():
             np.array([speed_mps, 0.0, 0.0]) if with_velocity else None,
             np.eye(3) * 0.25 if with_velocity else None,
         )  # fmt: skip
-        return Track(first, 2.0, 0.1, manoeuvre_sigma_mps=15.0, manoeuvre_tau_s=20.0,
-                     manoeuvre_hover_sigma_mps=4.0, manoeuvre_full_speed_mps=15.0)  # fmt: skip
+        return Track(first, 2.0, 0.1, manoeuvre=Manoeuvre(15.0, 20.0, 4.0, 15.0))
 
     # Hovering, measured to 0.5 m/s: the speed bound is 1 m/s, so 4 + 11 / 15.
     assert heli(0.0).manoeuvre_sigma() == pytest.approx(4.0 + 11.0 / 15.0)

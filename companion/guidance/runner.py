@@ -238,6 +238,10 @@ class Companion:
             self.goal_lla = self._goal_from_vehicle_mission()
         glat, glon, _ = self.goal_lla
         self.goal_enu_m = self.frame.to_enu(glat, glon, self.frame.alt0_m)[:2]
+        # Where the vehicle is low (take-off at home, landing at the goal): ground vehicles
+        # near those are obstacles, elsewhere the route is at altitude above them.
+        self.manager.set_ground_points(np.vstack([np.zeros(2), self.goal_enu_m]),
+                                       self.cfg.planning.near_route_m)  # fmt: skip
 
     def _wait_home(self, deadline: float) -> tuple[float, float, float]:
         """Position fix and HOME_POSITION, asked for with growing pauses (module docstring)."""
@@ -286,6 +290,8 @@ class Companion:
         if not self.cfg.planning.read_fence:
             return
         names = FENCE_PARAMS.get(self.vehicle.flavor, ())
+        if self.vehicle.flavor == "ardupilot":
+            names = (*names, "ADSB_LIST_RADIUS")  # it forwards no traffic beyond (m)
         self._reader = StartReader(self.link, self.side_missions, names,
                                    self.cfg.planning.start_reads_s).start()  # fmt: skip
 
@@ -346,11 +352,18 @@ class Companion:
                         self.cfg.planning.start_reads_s, what)  # fmt: skip
         if reads.missing:
             self.vehicle.statustext(f"ccrrt: {len(reads.missing)} fence reads failed")
+        radius = reads.params.get("ADSB_LIST_RADIUS")
+        if radius is not None and radius < self.cfg.intake.min_list_radius_m:
+            log.warning("ADSB_LIST_RADIUS is %.0f m: the autopilot forwards no traffic farther "
+                        "away (a 90 m/s aircraft crosses %.0f m in %.0f s); set it to %.0f m or "
+                        "more", radius, radius, radius / 90.0,
+                        self.cfg.intake.min_list_radius_m)  # fmt: skip
+            self.vehicle.statustext(f"ccrrt: ADSB_LIST_RADIUS {radius:.0f} m is short")
         self.events.record(
             "airspace", zones=[zone_record(z) for z in airspace.zones],
             rally_enu_m=[list(p) for p in airspace.rally_enu_m],
             alt_max_rel_m=airspace.alt_max_rel_m, fence_margin_m=airspace.margin_m,
-            missing=list(reads.missing), read_s=reads.took_s,
+            missing=list(reads.missing), read_s=reads.took_s, adsb_list_radius_m=radius,
         )  # fmt: skip
         self._refuse_if_forbidden(airspace)
         self.ctx = replace(self.ctx, airspace=airspace, airspace_pending=False)

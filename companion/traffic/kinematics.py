@@ -115,7 +115,9 @@ def velocity_nis(a: Fix, b: Fix, limits: Limits) -> float | None:
     from position noise, the velocities' noise, the time errors moving each position along its
     own velocity, and an acceleration within ``max_accel_mps2`` (at most a_max dt^2 / 4, taken
     as one more standard deviation). Chi-square(2) when the velocities are right, large when a
-    velocity field is stale or wrong."""
+    velocity field is stale or wrong. Two velocities equal to the last bit are a claim that
+    the velocity did not change: no acceleration is allowed for then (a frozen field moving
+    over positions that do not follow it is found at any report interval)."""
     if a.vel_en_mps is None or b.vel_en_mps is None:
         return None
     dt = b.t_s - a.t_s
@@ -126,5 +128,9 @@ def velocity_nis(a: Fix, b: Fix, limits: Limits) -> float | None:
     var = a.var_m2 + b.var_m2 + 0.25 * dt * dt * (a.vel_var_m2ps2 + b.vel_var_m2ps2)
     var += float(a.vel_en_mps @ a.vel_en_mps) * a.time_sigma_s**2
     var += float(b.vel_en_mps @ b.vel_en_mps) * b.time_sigma_s**2
-    var += (0.25 * limits.max_accel_mps2 * dt * dt) ** 2
+    if not np.array_equal(a.vel_en_mps, b.vel_en_mps):
+        # A velocity that changed may have changed in any way an acceleration allows; one
+        # reported twice to the last bit claims it did not change (a frozen field: it is then
+        # tested as a constant velocity, which a circling aircraft's never is).
+        var += (0.25 * limits.max_accel_mps2 * dt * dt) ** 2
     return float(err @ err) / var

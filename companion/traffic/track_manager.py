@@ -133,6 +133,8 @@ class TrackManager:
         self._deleted: OrderedDict[str, None] = OrderedDict()
         self._ownship_en_m = np.zeros(2)
         self._ownship_up_m: float | None = None
+        self._ground_points = np.zeros((0, 2))  # where the ownship is low: take-off, landing
+        self._ground_radius_m = 0.0
         self._last_prune_s = -np.inf
         self._n_confirmed = 0
         self._n_tentative = 0
@@ -159,6 +161,23 @@ class TrackManager:
         with self._lock:
             self._ownship_en_m = np.asarray(pos_enu_m[:2], dtype=float)
             self._ownship_up_m = float(pos_enu_m[2])
+
+    def set_ground_points(self, points_enu_m: np.ndarray, radius_m: float) -> None:
+        """Where the ownship flies near the ground (ENU m: its take-off point, the goal): a
+        track on the ground (``tracking.ground_types``) within ``radius_m`` of one is an
+        obstacle; elsewhere it is set aside (the route is at altitude there)."""
+        with self._lock:
+            self._ground_points = np.asarray(points_enu_m, float).reshape(-1, 2)[:, :2]
+            self._ground_radius_m = float(radius_m)
+
+    def _on_ground_away(self, track: Track) -> bool:
+        """A ground vehicle (by its category) far from where the ownship is low."""
+        if track.emitter_type not in self.config.ground_types:
+            return False
+        if not len(self._ground_points):
+            return True
+        d = np.hypot(*(self._ground_points - track.kf.x[:2]).T)
+        return bool(np.min(d) > self._ground_radius_m)
 
     def ingest(self, meas: Measurement) -> str | None:
         """Apply a validated measurement: None if it updated or started a track, else the reason
@@ -279,10 +298,8 @@ class TrackManager:
             init_vspeed_sigma_mps=cfg.init_vspeed_sigma_mps,
             unknown_alt_sigma_m=cfg.unknown_alt_sigma_m,
             predict_accel_psd_m2ps3=q_pred,
-            manoeuvre_sigma_mps=manoeuvre.sigma_mps if manoeuvre else 0.0,
-            manoeuvre_tau_s=manoeuvre.tau_s if manoeuvre else 0.0,
-            manoeuvre_hover_sigma_mps=manoeuvre.hover_sigma_mps if manoeuvre else None,
-            manoeuvre_full_speed_mps=manoeuvre.full_speed_mps if manoeuvre else 0.0,
+            manoeuvre=manoeuvre,
+            fallback=cfg.manoeuvre.get("default"),
             track_id=track_id,
         )
         self._tracks[track_id] = track
@@ -478,7 +495,7 @@ class TrackManager:
             for tr in self._tracks.values():
                 if not tr.confirmed:
                     continue
-                if (
+                if self._on_ground_away(tr) or (
                     band_up_m is not None
                     and self.band_probability(tr, band_up_m, times) < self.config.set_aside_prob
                 ):

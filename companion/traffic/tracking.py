@@ -36,6 +36,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 from numba import njit
 
+from companion.config import Manoeuvre
 from companion.traffic.kinematics import Fix
 from companion.traffic.measurement import Measurement
 from planner.obstacles import ConstantVelocityObstacle
@@ -47,6 +48,7 @@ HORIZONTAL = np.array([0, 1, 3, 4])  # [E, N, vE, vN], the planner's state order
 _EYE6 = np.eye(6)
 FIXES_KEPT = 4  # reports a track keeps for the kinematic checks (companion/traffic/kinematics.py)
 VELOCITY_WINDOW = 3  # velocity-consistency tests a track remembers
+_VEL_HISTORY_S = 25.0  # velocity estimates kept for recent_accel_mps2
 
 
 def cv_transition(dt_s: float) -> np.ndarray:
@@ -166,11 +168,9 @@ class Track:
         init_vspeed_sigma_mps: float = 5.0,
         unknown_alt_sigma_m: float = 10000.0,
         predict_accel_psd_m2ps3: float | None = None,
-        manoeuvre_sigma_mps: float = 0.0,
-        manoeuvre_tau_s: float = 0.0,
-        manoeuvre_hover_sigma_mps: float | None = None,
-        manoeuvre_full_speed_mps: float = 0.0,
+        manoeuvre: Manoeuvre | None = None,
         track_id: str | None = None,
+        fallback: Manoeuvre | None = None,
     ) -> None:
         self.track_id = track_id or first.track_id
         self.source = first.source
@@ -181,10 +181,8 @@ class Track:
         self.predict_accel_psd_m2ps3 = float(
             accel_psd_m2ps3 if predict_accel_psd_m2ps3 is None else predict_accel_psd_m2ps3
         )
-        self.manoeuvre_sigma_mps = float(manoeuvre_sigma_mps)
-        self.manoeuvre_tau_s = float(manoeuvre_tau_s)
-        self.manoeuvre_hover_sigma_mps = manoeuvre_hover_sigma_mps
-        self.manoeuvre_full_speed_mps = float(manoeuvre_full_speed_mps)
+        self.manoeuvre = manoeuvre or Manoeuvre(0.0, 0.0)
+        self.fallback = fallback  # the model of a track faster than its kind flies
         self._q_filter = process_noise_blocks(self.accel_psd_m2ps3, self.vert_accel_psd_m2ps3)
         self._q_predict = process_noise_blocks(
             self.predict_accel_psd_m2ps3, self.vert_accel_psd_m2ps3
@@ -199,6 +197,8 @@ class Track:
         self.velocity_trusted = True
         self.velocity_nis: deque[float] = deque(maxlen=VELOCITY_WINDOW)
         self.interval_s: float | None = None  # typical report interval (EWMA of the gaps), s
+        # (t_s, vE, vN) of the estimate after each update over the last _VEL_HISTORY_S.
+        self.velocities: deque[tuple[float, float, float]] = deque()
         self.init_speed_sigma_mps = float(init_speed_sigma_mps)
 
         x = np.zeros(6)
@@ -248,6 +248,9 @@ class Track:
         gap = dt
         self.interval_s = gap if self.interval_s is None else 0.8 * self.interval_s + 0.2 * gap
         self.t_s = meas.t_s
+        self.velocities.append((self.t_s, float(self.kf.x[3]), float(self.kf.x[4])))
+        while self.velocities[0][0] < self.t_s - _VEL_HISTORY_S:
+            self.velocities.popleft()
         self.n_updates += 1
         self.has_altitude = self.has_altitude or meas.has_altitude
         if meas.callsign:
@@ -308,20 +311,45 @@ class Track:
         run of reports starts again after a gap longer than ``max_gap_s``."""
         self.run_length = self.run_length + 1 if gap_s <= max_gap_s else 1
 
+    def recent_accel_mps2(self) -> float:
+        """How fast the estimated horizontal velocity has been changing (m/s^2): |v(t) - v(t -
+        d)| / d for the estimate nearest 10 s before (d within 5-20 s); inf without one (a new
+        track is taken to manoeuvre)."""
+        t, vx, vy = self.t_s, self.kf.x[3], self.kf.x[4]
+        best = None
+        for tk, ex, ey in self.velocities:
+            d = t - tk
+            if 5.0 <= d <= 20.0 and (best is None or abs(d - 10.0) < abs(best[0] - 10.0)):
+                best = (d, ex, ey)
+        if best is None:
+            return math.inf
+        d, ex, ey = best
+        return math.hypot(vx - ex, vy - ey) / d
+
+    def effective_manoeuvre(self) -> Manoeuvre:
+        """The kind's manoeuvre model, or ``fallback`` (the "default" one) when the track is
+        known to fly faster than the kind does (``Manoeuvre.max_speed_mps``): the observed
+        motion wins over the declared category."""
+        m = self.manoeuvre
+        if m.max_speed_mps is not None and self.fallback is not None:
+            v = self.kf.x[3:5]
+            sd = math.sqrt(max(float(np.linalg.eigvalsh(self.kf.P[3:5, 3:5])[-1]), 0.0))
+            if math.hypot(v[0], v[1]) - 2.0 * sd > m.max_speed_mps:
+                return self.fallback
+        return m
+
     def manoeuvre_sigma(self) -> float:
-        """The manoeuvre std (m/s) of predictions made now: at the track's speed bound
-        (``speed_bound_mps``, ``manoeuvre_sigma_at``)."""
-        if self.manoeuvre_hover_sigma_mps is None:
-            return self.manoeuvre_sigma_mps
+        """The manoeuvre std (m/s) of predictions made now: the kind's allowance
+        (``effective_manoeuvre``) at the track's speed bound (``speed_bound_mps``,
+        ``manoeuvre_sigma_at``), the steady one when the track has been flying steadily."""
+        m = self.effective_manoeuvre()
+        sigma = m.sigma_mps
+        if m.steady_sigma_mps is not None and self.recent_accel_mps2() <= m.steady_accel_mps2:
+            sigma = m.steady_sigma_mps
+        if m.hover_sigma_mps is None:
+            return sigma
         speed = speed_bound_mps(self.kf.x[3:5], self.kf.P[3:5, 3:5])
-        return float(
-            manoeuvre_sigma_at(
-                self.manoeuvre_sigma_mps,
-                self.manoeuvre_hover_sigma_mps,
-                self.manoeuvre_full_speed_mps,
-                speed,
-            )
-        )
+        return float(manoeuvre_sigma_at(sigma, m.hover_sigma_mps, m.full_speed_mps, speed))
 
     def horizontal_prediction(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Horizontal position mean (2,) and covariance (2, 2) at vehicle time ``t_s`` with the
@@ -330,12 +358,10 @@ class Track:
         dt = max(t_s - self.t_s, 0.0)
         x, p = self.kf.x, self.kf.P
         q = self.predict_accel_psd_m2ps3 * dt**3 / 3.0
-        sigma = self.manoeuvre_sigma()
-        if sigma > 0.0 and self.manoeuvre_tau_s > 0.0:
-            u = dt / self.manoeuvre_tau_s
-            q += (
-                2.0 * (sigma * self.manoeuvre_tau_s) ** 2 * (u - 1.0 + math.exp(-u))
-            )  # planner.obstacles.manoeuvre_variance, for one dt
+        sigma, tau = self.manoeuvre_sigma(), self.effective_manoeuvre().tau_s
+        if sigma > 0.0 and tau > 0.0:
+            u = dt / tau
+            q += 2.0 * (sigma * tau) ** 2 * (u - 1.0 + math.exp(-u))  # manoeuvre_variance
         s11 = p[0, 0] + 2 * dt * p[0, 3] + dt * dt * p[3, 3] + q
         s22 = p[1, 1] + 2 * dt * p[1, 4] + dt * dt * p[4, 4] + q
         s12 = p[0, 1] + dt * (p[0, 4] + p[1, 3]) + dt * dt * p[3, 4]
@@ -407,7 +433,7 @@ class Track:
             alpha=alpha,
             name=self.track_id,
             manoeuvre_sigma_mps=self.manoeuvre_sigma(),
-            manoeuvre_tau_s=self.manoeuvre_tau_s,
+            manoeuvre_tau_s=self.effective_manoeuvre().tau_s,
             cov_cap_s=cov_cap_s,
             mean_stop_s=stop,
         )
