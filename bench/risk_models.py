@@ -26,6 +26,7 @@ import numpy as np
 from scipy.stats import binomtest
 
 from planner.allocation import iterative_risk_allocation
+from planner.chance import RISK_MODELS
 from planner.montecarlo import monte_carlo_risk
 from planner.obstacles import GaussianObstacle
 from planner.optimum import reference_optimum
@@ -33,7 +34,8 @@ from planner.rrt import PlannerConfig, plan
 from planner.scenario import Scenario, ScenarioError, build_scenario, paper_scenario
 
 SIDES = 256
-MODELS = ("ellipse", "ellipse+IRA", "halfplane", "halfplane+IRA")
+# Each risk model of planner.chance, with Delta shared uniformly and by IRA.
+MODELS = tuple(f"{m}{ira}" for m in RISK_MODELS for ira in ("", "+IRA"))
 
 
 def paper_with_radius(radius_m: float) -> Scenario:

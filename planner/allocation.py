@@ -26,7 +26,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.chance import risk_level
 from planner.geometry import segment_hits
 from planner.obstacles import GaussianObstacle
 from planner.scenario import Scenario
@@ -59,8 +58,8 @@ def _path_clears(path: np.ndarray, obs: GaussianObstacle, k: float) -> bool:
 
 def used_risk(scenario: Scenario, path: np.ndarray) -> np.ndarray:
     """Per obstacle, the smallest alpha_i whose grown risk domain ``path`` still clears (the
-    risk the path takes from it under ``scenario.risk_model``); 1 (ellipse) or 1/2 (half-plane)
-    when the path comes within r of the mean itself."""
+    risk the path takes from it under ``scenario.risk``); the model's alpha limit (1 for the
+    ellipse, 1/2 for the half-plane) when the path comes within r of the mean itself."""
     used = np.empty(len(scenario.obstacles))
     for i, obs in enumerate(scenario.obstacles):
         if not isinstance(obs, GaussianObstacle):
@@ -69,12 +68,12 @@ def used_risk(scenario: Scenario, path: np.ndarray) -> np.ndarray:
             )
         lo, hi = 0.0, np.sqrt(_K_MAX)  # on sqrt(k), the domain's size
         if _path_clears(path, obs, hi**2):
-            used[i] = risk_level(_K_MAX, scenario.risk_model)
+            used[i] = scenario.risk.level(_K_MAX)
             continue
         for _ in range(_BISECTIONS):
             mid = 0.5 * (lo + hi)
             lo, hi = (lo, mid) if not _path_clears(path, obs, mid**2) else (mid, hi)
-        used[i] = risk_level(lo**2, scenario.risk_model)
+        used[i] = scenario.risk.level(lo**2)
     return used
 
 
@@ -113,14 +112,14 @@ def iterative_risk_allocation(
     ``solve(scenario)`` returns a path (N >= 2, 2) that clears the scenario's risk domains, or
     None (an empty path counts as None).
     Returns None when the first plan finds no path. The total, ``scenario.risk_bound``, is
-    never exceeded; an alpha is kept below the model's limit (1, or 1/2 for the half-plane).
+    never exceeded; an alpha is kept below the model's limit (``RiskModel.alpha_limit``).
     """
     if not 0.0 <= beta < 1.0 or not 0.0 < active_ratio <= 1.0:
         raise ValueError(
             f"beta must lie in [0, 1) and active_ratio in (0, 1], got {beta}, {active_ratio}"
         )
     total = scenario.risk_bound
-    cap = 0.5 if scenario.risk_model == "halfplane" else 1.0
+    cap = scenario.risk.alpha_limit
     history: list[AllocationRound] = []
     best: Allocation | None = None
     current = scenario

@@ -22,7 +22,7 @@ is the support function of the ellipse {(y - mu)^T Sigma^-1 (y - mu) <= z^2} gro
 point lies outside a convex set exactly when some half-plane separates it: the points that
 satisfy the half-plane condition for some n are exactly the points outside that grown ellipse.
 So the half-plane model is the same geometry with threshold z^2 = Phi^-1(1 - alpha)^2 instead
-of F^-1(1 - alpha, 2) (``risk_threshold``): a smaller ellipse (radius 1.64 against 2.45 sigma at
+of F^-1(1 - alpha, 2) (``HalfPlaneRisk``): a smaller ellipse (radius 1.64 against 2.45 sigma at
 alpha = 5 %, 3.09 against 3.72 at 0.1 %), and the same bound alpha per point and instant. What it
 gives up: for a STATIC obstacle the chi-square ellipse also bounds the whole path (the path's
 r-neighbourhood misses the ellipse, so P(X within r of any point of it) <= alpha); the
@@ -60,12 +60,11 @@ intervals). A whole flight spans many plans: its loss rate is not bounded by Del
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Sequence
 
 import numpy as np
 from scipy.stats import chi2, norm
-
-RISK_MODELS = ("ellipse", "halfplane")  # chi-square ellipse (Eq. 9) / half-plane tightening
 
 
 def chi2_threshold(alpha: float | np.ndarray, dof: int = 2) -> float | np.ndarray:
@@ -78,31 +77,91 @@ def chi2_threshold(alpha: float | np.ndarray, dof: int = 2) -> float | np.ndarra
     return float(k) if k.ndim == 0 else k
 
 
-def risk_threshold(alpha: float | np.ndarray, model: str = "ellipse") -> float | np.ndarray:
-    """Squared Mahalanobis radius k of the risk domain at level alpha under ``model``:
-    F^-1(1 - alpha, 2) (Eq. 9) for "ellipse", Phi^-1(1 - alpha)^2 for "halfplane" (module
-    docstring; it needs alpha < 1/2, so that the half-plane lies beyond the mean)."""
-    if model == "ellipse":
-        return chi2_threshold(alpha, 2)
-    if model != "halfplane":
-        raise ValueError(f"risk model must be one of {RISK_MODELS}, got {model!r}")
-    alpha = np.asarray(alpha, dtype=float)
-    if np.any((alpha <= 0.0) | (alpha >= 0.5)):
-        raise ValueError(f"alpha must lie in (0, 0.5) for the half-plane model, got {alpha}")
-    k = norm.isf(alpha) ** 2
-    return float(k) if k.ndim == 0 else k
+class RiskModel(ABC):
+    """A risk domain's size as a function of the risk level: the threshold k(alpha) of the
+    ellipse (mu, k Sigma) that keeping r away from bounds P(collision) by alpha (module
+    docstring), its inverse, and the risk levels the model allows, (0, ``alpha_limit``).
+
+    One instance per model, looked up by name (``risk_model_named``); every threshold, level
+    and alpha limit in ccrrt comes from here. Each method takes one alpha or an array of them
+    (one per obstacle, or per component of an obstacle)."""
+
+    name: str
+    """The key in ``RISK_MODELS`` and in configuration (``planning.risk_model``)."""
+    label: str
+    """The model's name in messages."""
+    alpha_limit: float
+    """Every risk level must lie in (0, alpha_limit)."""
+
+    def admits(self, alpha: float | np.ndarray) -> bool:
+        """Every alpha lies in (0, alpha_limit)."""
+        alpha = np.asarray(alpha, dtype=float)
+        return bool(np.all((alpha > 0.0) & (alpha < self.alpha_limit)))
+
+    def threshold(self, alpha: float | np.ndarray) -> float | np.ndarray:
+        """k(alpha): the squared Mahalanobis radius of the risk domain at level alpha."""
+        alpha = np.asarray(alpha, dtype=float)
+        if not self.admits(alpha):
+            raise ValueError(
+                f"alpha must lie in (0, {self.alpha_limit:g}) for the {self.label} model, "
+                f"got {alpha}"
+            )
+        k = self._threshold(alpha)
+        return float(k) if k.ndim == 0 else k
+
+    def level(self, k: float | np.ndarray) -> float | np.ndarray:
+        """The inverse of ``threshold``: the alpha whose risk domain has squared radius k (k = 0,
+        a domain that is the mean alone, gives ``alpha_limit``)."""
+        a = self._level(np.asarray(k, dtype=float))
+        return float(a) if a.ndim == 0 else a
+
+    @abstractmethod
+    def _threshold(self, alpha: np.ndarray) -> np.ndarray: ...
+
+    @abstractmethod
+    def _level(self, k: np.ndarray) -> np.ndarray: ...
 
 
-def risk_level(k: float | np.ndarray, model: str = "ellipse") -> float | np.ndarray:
-    """The inverse of ``risk_threshold``: the alpha whose risk domain has squared radius k."""
-    k = np.asarray(k, dtype=float)
-    if model == "ellipse":
-        a = chi2.sf(k, 2)
-    elif model == "halfplane":
-        a = norm.sf(np.sqrt(np.maximum(k, 0.0)))
-    else:
-        raise ValueError(f"risk model must be one of {RISK_MODELS}, got {model!r}")
-    return float(a) if a.ndim == 0 else a
+class EllipseRisk(RiskModel):
+    """The paper's chi-square ellipse: k = F^-1(1 - alpha, 2) (Eq. 9; ``chi2_threshold``)."""
+
+    name = "ellipse"
+    label = "ellipse"
+    alpha_limit = 1.0
+
+    def _threshold(self, alpha: np.ndarray) -> np.ndarray:
+        return chi2.isf(alpha, 2)
+
+    def _level(self, k: np.ndarray) -> np.ndarray:
+        return chi2.sf(k, 2)
+
+
+class HalfPlaneRisk(RiskModel):
+    """The half-plane (linear chance constraint) domain: k = Phi^-1(1 - alpha)^2 (module
+    docstring). Needs alpha < 1/2, so that the half-plane lies beyond the mean."""
+
+    name = "halfplane"
+    label = "half-plane"
+    alpha_limit = 0.5
+
+    def _threshold(self, alpha: np.ndarray) -> np.ndarray:
+        return norm.isf(alpha) ** 2
+
+    def _level(self, k: np.ndarray) -> np.ndarray:
+        return norm.sf(np.sqrt(np.maximum(k, 0.0)))
+
+
+RISK_MODELS: dict[str, RiskModel] = {m.name: m for m in (EllipseRisk(), HalfPlaneRisk())}
+
+
+def risk_model_named(name: str) -> RiskModel:
+    """The risk model called ``name`` ("ellipse" or "halfplane"); ValueError naming the choices."""
+    try:
+        return RISK_MODELS[name]
+    except (KeyError, TypeError):
+        raise ValueError(
+            f"risk model must be one of {', '.join(RISK_MODELS)}, got {name!r}"
+        ) from None
 
 
 def allocate_risk(delta: float | None, per_obstacle: Sequence[float | None]) -> np.ndarray:

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.chance import RISK_MODELS, allocate_risk, risk_threshold
+from planner.chance import RISK_MODELS, RiskModel, allocate_risk, risk_model_named
 from planner.geometry import point_distance_to_ellipse
 from planner.obstacles import ConstantVelocityObstacle, GaussianObstacle, Obstacle
 from planner.zones import Zone, zone_violation
@@ -51,6 +51,11 @@ class Scenario:
     risk_model: str = "ellipse"  # the risk domain: "ellipse" (Eq. 9) or "halfplane" (chance.py)
 
     @property
+    def risk(self) -> RiskModel:
+        """The risk model named by ``risk_model`` (``planner.chance.RISK_MODELS``)."""
+        return risk_model_named(self.risk_model)
+
+    @property
     def risk_bound(self) -> float:
         """Bound on P(collision with any obstacle) per time step: sum of alpha_i (Eq. 11)."""
         return float(np.sum(self.alphas))
@@ -58,10 +63,10 @@ class Scenario:
     @property
     def thresholds(self) -> np.ndarray:
         """Squared Mahalanobis radius k_i of each risk domain: F^-1(1 - alpha_i, 2) (Eq. 9), or
-        Phi^-1(1 - alpha_i)^2 under the half-plane model (``planner.chance.risk_threshold``)."""
+        Phi^-1(1 - alpha_i)^2 under the half-plane model (``RiskModel.threshold``)."""
         if not len(self.alphas):
             return np.zeros(0)
-        return np.atleast_1d(risk_threshold(self.alphas, self.risk_model))
+        return np.atleast_1d(self.risk.threshold(self.alphas))
 
 
 def paper_scenario() -> Scenario:
@@ -206,8 +211,11 @@ def build_scenario(
         raise ScenarioError(f"delta: {exc}") from None
     if risk_model not in RISK_MODELS:
         raise ScenarioError(f"risk_model: must be one of {list(RISK_MODELS)}, got {risk_model!r}")
-    if risk_model == "halfplane" and np.any(alphas >= 0.5):
-        raise ScenarioError("risk_model: the half-plane model needs every alpha below 0.5")
+    model = RISK_MODELS[risk_model]
+    if not model.admits(alphas):
+        raise ScenarioError(
+            f"risk_model: the {model.label} model needs every alpha below {model.alpha_limit:g}"
+        )
     if not (np.isfinite(zone_margin_m) and zone_margin_m >= 0.0):
         raise ScenarioError(f"zone_margin: must be >= 0, got {zone_margin_m}")
     zones = tuple(zones)

@@ -1,10 +1,18 @@
-"""Chi-square risk domains (Eqs. 6-10)."""
+"""Risk domains (Eqs. 6-10): the chi-square ellipse and the half-plane model, by name."""
 
 import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from planner.chance import allocate_risk, chi2_threshold, mahalanobis_sq
+from planner.chance import (
+    RISK_MODELS,
+    allocate_risk,
+    chi2_threshold,
+    mahalanobis_sq,
+    risk_model_named,
+)
+
+ELLIPSE, HALFPLANE = risk_model_named("ellipse"), risk_model_named("halfplane")
 
 
 @pytest.mark.parametrize("alpha", [0.5, 0.2, 0.05, 0.01, 1e-4, 1e-8])
@@ -38,26 +46,23 @@ def test_bonferroni_allocation():
 def test_halfplane_threshold_and_its_inverse(alpha):
     from scipy.stats import norm
 
-    from planner.chance import risk_level, risk_threshold
-
-    k = risk_threshold(alpha, "halfplane")
+    k = HALFPLANE.threshold(alpha)
     assert k == pytest.approx(norm.ppf(1.0 - alpha) ** 2, rel=1e-9)
-    assert k < risk_threshold(alpha, "ellipse")  # the tighter domain
-    for model in ("ellipse", "halfplane"):
-        assert risk_level(risk_threshold(alpha, model), model) == pytest.approx(alpha, rel=1e-9)
+    assert k < ELLIPSE.threshold(alpha)  # the tighter domain
+    assert ELLIPSE.threshold(alpha) == chi2_threshold(alpha, 2)  # Eq. 9
+    for model in RISK_MODELS.values():
+        assert model.level(model.threshold(alpha)) == pytest.approx(alpha, rel=1e-9)
 
 
 def test_halfplane_domain_bounds_the_risk_at_each_point_by_alpha():
     # A point just outside the half-plane domain grown by r, in several directions: the
     # probability that the obstacle lies within r of it is at most alpha (by Monte Carlo). Along
     # the major axis it is several times what the chi-square ellipse's point has: the tightening.
-    from planner.chance import risk_threshold
-
     rng = np.random.default_rng(3)
     alpha, r, n_samples = 0.05, 1.0, 400_000
     cov = np.array([[4.0, 1.2], [1.2, 1.0]])
     x = rng.multivariate_normal([0.0, 0.0], cov, size=n_samples)
-    k = risk_threshold(alpha, "halfplane")
+    k = HALFPLANE.threshold(alpha)
     for theta in np.linspace(0.0, np.pi, 7):
         n = np.array([np.cos(theta), np.sin(theta)])
         # The grown domain's support point in direction n: k Sigma n / sqrt(n^T k Sigma n) + r n.
@@ -67,15 +72,32 @@ def test_halfplane_domain_bounds_the_risk_at_each_point_by_alpha():
     w, v = np.linalg.eigh(cov)
     at = {}
     for model in ("halfplane", "ellipse"):
-        p = (np.sqrt(risk_threshold(alpha, model) * w[1]) + r) * v[:, 1]
+        p = (np.sqrt(RISK_MODELS[model].threshold(alpha) * w[1]) + r) * v[:, 1]
         at[model] = np.mean(np.linalg.norm(x - p, axis=1) <= r)
     assert at["halfplane"] > 4 * at["ellipse"] and at["halfplane"] > 0.4 * alpha
 
 
 def test_unknown_risk_model_and_alpha_beyond_half_are_refused():
-    from planner.chance import risk_threshold
+    with pytest.raises(ValueError, match="risk model must be one of ellipse, halfplane"):
+        risk_model_named("disk")
+    with pytest.raises(ValueError, match=r"\(0, 0.5\) for the half-plane"):
+        HALFPLANE.threshold(0.6)
+    with pytest.raises(ValueError, match=r"\(0, 1\) for the ellipse"):
+        ELLIPSE.threshold(np.array([0.05, 1.0]))
 
-    with pytest.raises(ValueError, match="risk model"):
-        risk_threshold(0.05, "disk")
-    with pytest.raises(ValueError, match="half-plane"):
-        risk_threshold(0.6, "halfplane")
+
+def test_each_model_owns_its_alpha_limit_and_its_level_there_is_the_mean_alone():
+    assert (ELLIPSE.alpha_limit, HALFPLANE.alpha_limit) == (1.0, 0.5)
+    for model in RISK_MODELS.values():
+        assert model.level(0.0) == pytest.approx(model.alpha_limit)  # k = 0: the mean itself
+        assert model.admits([1e-6, 0.999 * model.alpha_limit])
+        assert not model.admits([0.01, model.alpha_limit]) and not model.admits(0.0)
+
+
+def test_thresholds_of_several_components_at_their_own_levels_at_once():
+    # Per-component risk levels (an obstacle's mixture components): one call, one k each.
+    alphas = np.array([0.01, 0.05, 0.2])
+    for model in RISK_MODELS.values():
+        ks = model.threshold(alphas)
+        assert ks.shape == (3,) and np.all(np.diff(ks) < 0)  # more risk, a smaller domain
+        assert ks == pytest.approx([model.threshold(float(a)) for a in alphas], rel=1e-15)

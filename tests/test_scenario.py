@@ -74,6 +74,10 @@ def test_moving_obstacle_from_file_and_toml(tmp_path):
         (lambda r: r.update(start=[1, "x"]), "start"),
         (lambda r: r.pop("delta"), "delta"),
         (lambda r: r.update(risk_model="disk"), "risk_model: must be one of"),
+        (
+            lambda r: r.update(risk_model="halfplane", delta=0.9),  # alpha 0.85 for obstacle 0
+            "risk_model: the half-plane model needs every alpha below 0.5",
+        ),
     ],
 )
 def test_bad_scenarios_name_the_field(change, message):

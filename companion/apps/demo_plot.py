@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.chance import risk_threshold
+from planner.chance import risk_model_named
 from planner.obstacles import ConstantVelocityObstacle
 
 
@@ -47,7 +47,7 @@ def _belief_at(events: list[dict], track_id: str, t_s: float, delta: float):
                 obs = _obstacle(rec)
                 means, covs = obs.predict(np.array([t_s - plan["epochs_tried_s"][0]]))
                 alpha = delta / len(used)
-                k = risk_threshold(alpha, plan.get("risk_model", "ellipse"))
+                k = risk_model_named(plan.get("risk_model", "ellipse")).threshold(alpha)
                 return means[0], k * covs[0], obs.radius, alpha
     return None
 

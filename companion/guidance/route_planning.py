@@ -18,7 +18,7 @@ from scipy.stats import norm
 
 from companion.airspace import Airspace
 from companion.config import PlanningConfig
-from planner.chance import allocate_risk, risk_threshold
+from planner.chance import RiskModel, allocate_risk, risk_model_named
 from planner.obstacles import ConstantVelocityObstacle
 from planner.risk import RiskChecker
 from planner.rrt import PlannerConfig, plan_alternatives
@@ -60,13 +60,13 @@ class RouteCheck:
 
 
 def thresholds_for(
-    obstacles: list[ConstantVelocityObstacle], delta: float, model: str
+    obstacles: list[ConstantVelocityObstacle], delta: float, model: RiskModel
 ) -> np.ndarray:
-    """k_i of each risk domain with alpha_i = Delta / B (Eq. 10): F^-1(1 - alpha_i, 2) (Eq. 9)
-    for the ellipse model, Phi^-1(1 - alpha_i)^2 for the half-plane one (planner/chance.py)."""
+    """k_i of each risk domain with alpha_i = Delta / B (Eq. 10) under ``model``:
+    F^-1(1 - alpha_i, 2) (Eq. 9) for the ellipse, Phi^-1(1 - alpha_i)^2 for the half-plane."""
     if not obstacles:
         return np.zeros(0)
-    return np.atleast_1d(risk_threshold(allocate_risk(delta, [None] * len(obstacles)), model))
+    return np.atleast_1d(model.threshold(allocate_risk(delta, [None] * len(obstacles))))
 
 
 def plan_route(
@@ -173,11 +173,10 @@ def check_route(
     if (not obstacles and not airspace) or len(pts) < 2:
         return RouteCheck(True, -1, 0.0, len(obstacles))
     horizon = float(times_s[-1]) + 2.0 * cfg.check_dt_s
+    thresholds = thresholds_for(obstacles, cfg.risk_delta, risk_model_named(cfg.risk_model))
     checker = RiskChecker.build(
-        obstacles, thresholds_for(obstacles, cfg.risk_delta, cfg.risk_model), cfg.check_dt_s,
-        horizon,
-        airspace.zones, airspace.check_margin_m,
-    )  # fmt: skip
+        obstacles, thresholds, cfg.check_dt_s, horizon, airspace.zones, airspace.check_margin_m
+    )
     free, leg = checker.path_free(pts, times_s)
     return RouteCheck(
         free, leg, risk_bound(pts, times_s, obstacles, cfg.check_dt_s), len(obstacles)
