@@ -1,9 +1,18 @@
 """The companion's configuration: one ``CompanionConfig`` composed of typed sections.
 
 Each section is a dataclass whose fields carry their units in the name (``_m``, ``_s``, ``_hz``,
-``_mps``, ``_m2ps3``); ``load_config`` reads a TOML file whose tables are the sections
-(``[link]``, ``[intake]``, ``[tracking]``, ...) and refuses unknown keys, naming them. A new section
-is one more dataclass and one more field of ``CompanionConfig``; the loader needs no change.
+``_mps``, ``_m2ps3``; ``unit=`` where the name cannot) and declare, beside the default, what a
+value must satisfy (``setting(10.0, gt=0)``: a bound on each side, or the choices of a string).
+A rule that ties fields together has one owner: the dataclass holding the fields, in its
+``cross_field_errors`` (a ``Manoeuvre``'s hover sigma at most its sigma; the planning risk
+bound below its risk model's alpha limit, ``planner.chance.RiskModel``). ``validate`` walks the
+sections (nested dataclasses, the per-kind tables, lists, unset optional keys skipped) and
+raises ConfigError naming the first key whose value breaks a declaration.
+
+``load_config`` reads a TOML file whose tables are the sections (``[link]``, ``[intake]``,
+``[tracking]``, ...) and refuses unknown keys, naming them. A new key is one declared field; a
+new section one more dataclass and one more field of ``CompanionConfig``; neither the loader
+nor the checker needs a change.
 
 TOML example::
 
@@ -28,11 +37,91 @@ import math
 import tomllib
 import types
 import typing
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import MISSING, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from planner.chance import RISK_MODELS
+from planner.chance import RISK_MODELS, RiskModel, risk_model_named
+
+
+@dataclass(frozen=True)
+class Spec:
+    """What a configuration value must satisfy: bounds (None: none on that side) for a number,
+    or the allowed strings; for a table or a list, each of its values. A number must also be
+    finite. ``unit`` is the value's unit when the key's name does not carry it."""
+
+    gt: float | None = None
+    ge: float | None = None
+    lt: float | None = None
+    le: float | None = None
+    choices: tuple[str, ...] | None = None
+    unit: str | None = None
+
+    def problem(self, value: Any) -> str | None:
+        """What is wrong with ``value`` ("must be > 0, got -1.0"), or None."""
+        if self.choices is not None:
+            if value in self.choices:
+                return None
+            return f"must be one of {', '.join(self.choices)}, got {value!r}"
+        if isinstance(value, float) and not math.isfinite(value):
+            return f"must be finite, got {value!r}"
+        if (
+            (self.gt is None or value > self.gt)
+            and (self.ge is None or value >= self.ge)
+            and (self.lt is None or value < self.lt)
+            and (self.le is None or value <= self.le)
+        ):
+            return None
+        return f"must be {self.describe()}, got {value}"
+
+    def describe(self) -> str:
+        """The bounds as the error messages state them: "> 0", "in [0, 1)", ..."""
+        lo, hi = _first(self.gt, self.ge), _first(self.lt, self.le)
+        if hi is None:
+            return f"{'>' if self.gt is not None else '>='} {_num(lo)}"
+        if lo is None:
+            return f"{'<' if self.lt is not None else '<='} {_num(hi)}"
+        left, right = "(" if self.gt is not None else "[", ")" if self.lt is not None else "]"
+        return f"in {left}{_num(lo)}, {_num(hi)}{right}"
+
+    @property
+    def bounded(self) -> bool:
+        """Some bound or choice is declared."""
+        return self.choices is not None or any(
+            b is not None for b in (self.gt, self.ge, self.lt, self.le)
+        )
+
+
+def _first(*values: float | None) -> float | None:
+    return next((v for v in values if v is not None), None)
+
+
+def _num(x: float) -> str:
+    return f"{x:g}" if isinstance(x, float) else str(x)
+
+
+def setting(
+    default: Any = MISSING,
+    *,
+    factory: Callable[[], Any] | None = None,
+    gt: float | None = None,
+    ge: float | None = None,
+    lt: float | None = None,
+    le: float | None = None,
+    choices: Iterable[str] | None = None,
+    unit: str | None = None,
+) -> Any:
+    """A configuration field: its default (or ``factory`` for a table or a list) and what its
+    value must satisfy (``Spec``), checked by ``validate``."""
+    spec = Spec(gt, ge, lt, le, None if choices is None else tuple(choices), unit)
+    made = MISSING if factory is None else factory
+    return field(default=default, default_factory=made, metadata={"spec": spec})
+
+
+def spec_of(f: dataclasses.Field) -> Spec | None:
+    """The ``Spec`` a field declares with ``setting``, or None."""
+    return f.metadata.get("spec")
 
 
 def _default_streams() -> dict[str, float]:
@@ -76,35 +165,35 @@ class LinkConfig:
     connect: str = "udpin:0.0.0.0:14550"
     """Connection string as MAVProxy users type it: udpin:/udpout:/tcp:/tcpin:HOST:PORT or
     DEVICE[,BAUD] for a serial port."""
-    baud: int = 57600
+    baud: int = setting(57600, gt=0, unit="bit/s")
     """Serial baud rate when the connection string names none."""
-    sysid: int | None = None
+    sysid: int | None = setting(None, ge=1, le=255)
     """Own system id; None adopts the autopilot's (an onboard computer shares its vehicle's id)."""
-    compid: int = 191
+    compid: int = setting(191, ge=1, le=255)
     """Own component id: MAV_COMP_ID_ONBOARD_COMPUTER."""
-    target_system: int | None = None
+    target_system: int | None = setting(None, ge=1, le=255)
     """Autopilot system id to accept; None takes the first autopilot heartbeat seen."""
-    heartbeat_hz: float = 1.0
-    silence_s: float = 3.0
+    heartbeat_hz: float = setting(1.0, gt=0)
+    silence_s: float = setting(3.0, gt=0)
     """Wall seconds without an autopilot heartbeat after which the autopilot counts as lost."""
     signing_key_file: str | None = None
     """MAVLink 2 signing key file: 64 hex digits, 32 raw bytes, or a passphrase (SHA-256)."""
-    signing_link_id: int = 0
-    streams_hz: dict[str, float] = field(default_factory=_default_streams)
+    signing_link_id: int = setting(0, ge=0, le=255)
+    streams_hz: dict[str, float] = setting(factory=_default_streams, ge=0)
     """Message name -> rate in Hz requested with SET_MESSAGE_INTERVAL on (re)discovery."""
-    stream_rerequest_s: float = 2.0
+    stream_rerequest_s: float = setting(2.0, gt=0)
     """Timebase seconds after which a requested stream not yet seen is requested again; the
     pause doubles with each try (at most 30 s), ``stream_tries`` tries in all."""
-    stream_tries: int = 8
+    stream_tries: int = setting(8, gt=0)
 
 
 @dataclass
 class EmitterNoise:
     """1-sigma report noise of one kind of traffic source (ENU metres, m/s)."""
 
-    pos_sigma_m: float = 15.0
-    alt_sigma_m: float = 15.0
-    vel_sigma_mps: float = 2.0
+    pos_sigma_m: float = setting(15.0, gt=0)
+    alt_sigma_m: float = setting(15.0, gt=0)
+    vel_sigma_mps: float = setting(2.0, gt=0)
 
 
 def _default_adsb_noise() -> dict[str, EmitterNoise]:
@@ -126,40 +215,50 @@ class IntakeConfig:
     or "LAT,LON,ALT" (degrees, metres AMSL)."""
     accept_simulated: bool = True
     """Accept ADS-B reports flagged ADSB_FLAGS_SIMULATED (ArduPilot's SIM_ADSB sets it)."""
-    max_speed_mps: float = 350.0
-    max_vspeed_mps: float = 60.0
-    min_alt_m: float = -500.0
-    max_alt_m: float = 20000.0
-    max_tslc_s: float = 10.0
+    max_speed_mps: float = setting(350.0, gt=0)
+    max_vspeed_mps: float = setting(60.0, gt=0)
+    min_alt_m: float = setting(-500.0, ge=-1000.0)
+    max_alt_m: float = setting(20000.0, gt=0)
+    """Reports whose altitude (m, AMSL or pressure altitude as reported) lies outside
+    [min_alt_m, max_alt_m] are dropped as implausible; no ground lies below -1000 m (the Dead
+    Sea shore is at -430 m)."""
+    max_tslc_s: float = setting(10.0, ge=0)
     """ADS-B reports whose time since last communication exceeds this are dropped as stale."""
-    tslc_fresh_s: float = 1.0
+    tslc_fresh_s: float = setting(1.0, ge=0)
     """tslc of a fresh report (ArduPilot reports 1 s for data just heard). A report with a larger
     tslc is dated age = tslc - tslc_fresh_s before its receipt."""
-    tslc_growth_mps: float = 5.0
+    tslc_growth_mps: float = setting(5.0, ge=0)
     """Position sigma of a stale report grows as sqrt(sigma^2 + (tslc_growth_mps * age)^2): the
     age is known to whole seconds only."""
-    min_report_interval_s: float = 0.05
+    min_report_interval_s: float = setting(0.05, ge=0)
     """Reports of one id closer together than this (vehicle seconds) are dropped as a flood."""
-    duplicate_window_s: float = 2.0
+    duplicate_window_s: float = setting(2.0, ge=0)
     """An identical repeat of an id's last report within this time (or with a larger tslc) is a
     duplicate, not a new measurement."""
-    ownship_icao: int | None = None
+    ownship_icao: int | None = setting(None, ge=1, le=0xFFFFFF)
     """The ownship's own ICAO address: ADS-B reports of it are echoes, never traffic."""
-    echo_radius_m: float = 30.0
-    echo_alt_m: float = 20.0
-    echo_speed_mps: float = 5.0
+    echo_radius_m: float = setting(30.0, ge=0)
+    echo_alt_m: float = setting(20.0, ge=0)
+    echo_speed_mps: float = setting(5.0, ge=0)
     """An ADS-B report this close to the ownship in position, altitude and velocity is its echo."""
-    pressure_alt_extra_sigma_m: float = 20.0
+    pressure_alt_extra_sigma_m: float = setting(20.0, ge=0)
     """Added (in quadrature) to the altitude sigma when ADS-B altitude_type is pressure (QNH)."""
     adsb_noise: dict[str, EmitterNoise] = field(default_factory=_default_adsb_noise)
     mavlink_noise: EmitterNoise = field(default_factory=lambda: EmitterNoise(3.0, 5.0, 0.5))
     """Noise of GLOBAL_POSITION_INT from other MAVLink vehicles (it has no accuracy fields)."""
-    utm_min_sigma_m: float = 1.0
+    utm_min_sigma_m: float = setting(1.0, gt=0)
     """Floor on UTM_GLOBAL_POSITION h_acc/v_acc; a zero (unknown) accuracy uses mavlink_noise."""
 
     def noise_for_emitter(self, emitter_type: int) -> EmitterNoise:
         """The configured ADS-B noise for an emitter type, or the default."""
         return self.adsb_noise.get(str(emitter_type), self.adsb_noise["default"])
+
+    def cross_field_errors(self) -> Iterator[tuple[str, str]]:
+        """(key, what is wrong) for each broken rule between the intake's fields."""
+        if "default" not in self.adsb_noise:
+            yield "adsb_noise", "needs a 'default' entry"
+        if not self.min_alt_m < self.max_alt_m:
+            yield "min_alt_m", f"must be below max_alt_m ({self.max_alt_m}), got {self.min_alt_m}"
 
 
 @dataclass
@@ -168,16 +267,26 @@ class Manoeuvre:
     ``manoeuvre_variance``): an Ornstein-Uhlenbeck velocity deviation of stationary std
     ``sigma_mps`` (m/s) and time constant ``tau_s`` (s) about the estimated velocity."""
 
-    sigma_mps: float = 4.0
-    tau_s: float = 10.0
-    hover_sigma_mps: float | None = None
+    sigma_mps: float = setting(4.0, ge=0)
+    tau_s: float = setting(10.0, ge=0)
+    hover_sigma_mps: float | None = setting(None, ge=0)
     """Speed-dependent allowance (None: sigma_mps at every speed; in TOML, which has no null,
     set it equal to sigma_mps): the std at rest, rising linearly with the track's speed bound
     to sigma_mps at ``full_speed_mps`` (m/s) and above
     (``companion.traffic.tracking.manoeuvre_sigma_at``). A hovering helicopter does not turn
     its velocity round as one at 60 m/s does. A track with no velocity measured is fast by the
     bound only while ``init_speed_sigma_mps`` is at least full_speed_mps / 2."""
-    full_speed_mps: float = 0.0
+    full_speed_mps: float = setting(0.0, ge=0)
+
+    def cross_field_errors(self) -> Iterator[tuple[str, str]]:
+        """(key, what is wrong) for each broken rule of the speed-dependent allowance."""
+        if self.hover_sigma_mps is None:
+            return
+        if self.hover_sigma_mps > self.sigma_mps:
+            at_most = f"at most sigma_mps ({self.sigma_mps}); equal turns the speed dependence off"
+            yield "hover_sigma_mps", f"({self.hover_sigma_mps}) must be {at_most}"
+        if not self.full_speed_mps > 0.0:
+            yield "full_speed_mps", f"must be > 0 with hover_sigma_mps, got {self.full_speed_mps}"
 
 
 def _default_manoeuvres() -> dict[str, Manoeuvre]:
@@ -211,10 +320,10 @@ def _calibrated_prediction_q() -> dict[str, float]:
 class TrackingConfig:
     """Kalman tracking and track management (companion/tracking.py, track_manager.py)."""
 
-    accel_psd_m2ps3: float = 0.5
+    accel_psd_m2ps3: float = setting(0.5, ge=0)
     """Horizontal white-noise acceleration PSD q per axis (m^2/s^3)."""
-    vert_accel_psd_m2ps3: float = 0.1
-    predict_accel_psd_m2ps3: float | None = 0.05
+    vert_accel_psd_m2ps3: float = setting(0.1, ge=0)
+    predict_accel_psd_m2ps3: float | None = setting(0.05, ge=0)
     """Horizontal white-noise q of predictions (obstacles for the planner), beside the manoeuvre
     model; None: accel_psd_m2ps3. For manoeuvres correlated over T seconds with per-axis
     mean-square acceleration s2, the white-noise equivalent at horizon h <= T is
@@ -223,39 +332,43 @@ class TrackingConfig:
     """Per kind of traffic (``kind_of``: "mavlink", an ADS-B emitter type listed here, else
     "default"): the velocity change predictions allow for (a bounded-speed model: position
     uncertainty grows linearly, not as t^3, beyond tau). A kind missing here has none."""
-    accel_psd_by_emitter: dict[str, float] = field(default_factory=_calibrated_filter_q)
+    accel_psd_by_emitter: dict[str, float] = setting(
+        factory=_calibrated_filter_q, ge=0, unit="m^2/s^3"
+    )
     """Kind (as for ``manoeuvre``) -> horizontal filter q, overriding accel_psd_m2ps3."""
-    predict_accel_psd_by_emitter: dict[str, float] = field(default_factory=_calibrated_prediction_q)
+    predict_accel_psd_by_emitter: dict[str, float] = setting(
+        factory=_calibrated_prediction_q, ge=0, unit="m^2/s^3"
+    )
     """Kind -> horizontal q of predictions, overriding predict_accel_psd_m2ps3."""
-    init_speed_sigma_mps: float = 40.0
+    init_speed_sigma_mps: float = setting(40.0, gt=0)
     """Velocity sigma of a track started from a report without velocity (velocity taken 0)."""
-    init_vspeed_sigma_mps: float = 5.0
-    unknown_alt_sigma_m: float = 10000.0
+    init_vspeed_sigma_mps: float = setting(5.0, gt=0)
+    unknown_alt_sigma_m: float = setting(10000.0, gt=0)
     """Altitude sigma of a track none of whose reports carried an altitude."""
-    delete_after_s: float = 20.0
+    delete_after_s: float = setting(20.0, gt=0)
     """A track with no update for this long (vehicle seconds) is deleted."""
-    confirm_reports: int = 3
+    confirm_reports: int = setting(3, gt=0)
     """A new address starts a tentative track, confirmed by this many consistent (gated)
     reports in a row, none more than ``confirm_gap_s`` after the one before; only confirmed
     tracks are planning obstacles. 3 confirm a 1 Hz ADS-B aircraft 2 s after its first report,
     a 2 Hz one after 1 s."""
-    confirm_gap_s: float = 12.0
+    confirm_gap_s: float = setting(12.0, gt=0)
     """Vehicle seconds. A tentative track silent this long is deleted; a longer gap starts its
     run of reports again. 12 s lets a source that reports every 5-10 s be confirmed."""
-    max_tracks: int = 256
+    max_tracks: int = setting(256, gt=0)
     """Bound on confirmed tracks. When full, a newly confirmed track replaces the farthest
     confirmed one from the ownship if it is nearer, else it stays tentative."""
-    max_tentative: int = 1024
+    max_tentative: int = setting(1024, gt=0)
     """Bound on tentative tracks, apart: a flood of invented addresses fills this pool only.
     When full, a new address replaces the tentative track with the fewest reports (the oldest
     of those); tentative tracks never displace confirmed ones."""
-    gate_prob: float = 0.999
+    gate_prob: float = setting(0.999, gt=0, lt=1, unit="probability")
     """A report whose horizontal position is outside the track's prediction at this probability
     (squared Mahalanobis distance of the innovation beyond chi-square(2)) does not update the
     track: it is counted (dropped: gate) and starts, or updates, a competing hypothesis for the
     address. A hypothesis confirmed in turn is an obstacle too (named ``<id>#2``); the one that
     goes on being reported outlives the other."""
-    hover_prob: float = 0.99
+    hover_prob: float = setting(0.99, ge=0, lt=1, unit="probability")
     """A track whose estimated horizontal velocity is inside this probability's ellipse about
     zero (its velocity covariance; chi-square(2)) and whose speed bound is at most
     ``hover_speed_mps`` is taken to hover beyond the committed horizon: there its predicted
@@ -263,14 +376,14 @@ class TrackingConfig:
     (``Track.hovering``). 0: means always drift on; without a committed horizon
     (``planning.committed_horizon_s``) nothing is capped and nothing stops. The guarantee's
     horizon is unchanged (planner/chance.py)."""
-    hover_speed_mps: float = 3.0
+    hover_speed_mps: float = setting(3.0, ge=0)
     """The speed bound (m/s, ``tracking.speed_bound_mps``: estimate plus two sigma) below which
     a track may be taken to hover: one whose velocity is not known yet (position-only reports)
     is "indistinguishable from zero" without being slow."""
-    set_aside_prob: float = 1e-4
+    set_aside_prob: float = setting(1e-4, ge=0, lt=1, unit="probability")
     """An intruder whose probability of being inside the ownship's altitude band (widened by
     vertical_margin_m) stays below this over the planning horizon is set aside (not an obstacle)."""
-    vertical_margin_m: float = 100.0
+    vertical_margin_m: float = setting(100.0, ge=0)
 
     def kind_of(self, source: str, emitter_type: int | None) -> str:
         """The key of the per-kind tables for a track: "mavlink" for another MAVLink vehicle, an
@@ -285,18 +398,18 @@ class TrackingConfig:
 class PlanningConfig:
     """Route planning with CC-RRT* (planner/) for the companion (companion/route_planning.py)."""
 
-    risk_delta: float = 0.05
+    risk_delta: float = setting(0.05, gt=0, lt=1, unit="probability")
     """Total risk bound Delta per time step, shared as Delta / B over the B intruders (Eq. 10).
     Every uploaded route passes the check at this bound, and the monitor replans when the route
     ahead no longer does."""
-    risk_model: str = "halfplane"
+    risk_model: str = setting("halfplane", choices=RISK_MODELS)
     """The risk domain (planner/chance.py): "halfplane", the linear-chance-constraint domain
     (Phi^-1(1 - alpha) sigmas: 1.64 at 5 %), or "ellipse", the paper's chi-square ellipse
     (Eq. 9, sqrt(F^-1(1 - alpha, 2)) sigmas: 2.45 at 5 %). Both bound P(loss of separation) per
     instant by alpha_i, the companion's guarantee; only the ellipse also bounds a whole route
     past a static obstacle (bench/risk_models.py). The encounter suite measures both (README,
     "Encounters")."""
-    plan_risk_fraction: float = 0.5
+    plan_risk_fraction: float = setting(0.5, gt=0, le=1, unit="fraction")
     """Routes are planned at this fraction of Delta (larger risk domains), so a fresh route keeps
     a margin and small prediction updates do not make it fail at once (replan hysteresis)."""
     fence_file: str | None = None
@@ -305,91 +418,104 @@ class PlanningConfig:
     read_fence: bool = True
     """Download the vehicle's fence (mission type FENCE), its fence parameters and rally points
     at start and plan inside the fence."""
-    fence_refresh_s: float | None = 10.0
+    fence_refresh_s: float | None = setting(10.0, ge=0)
     """Vehicle seconds between re-reads of the vehicle's FENCE mission in flight (a fence
     changed by a ground station applies from the next check); 0 (or None): read once, at
     start. A re-read holds the loop up to about 2.5 s when messages are lost (its timeouts,
     runner.FENCE_REFRESH), about 0.05 s otherwise."""
-    fence_margin_m: float = 10.0
+    fence_margin_m: float = setting(10.0, ge=0)
     """Routes keep this far (m) from every fence boundary when planned, half of it when
     checked: the autopilot's fence margin (ArduPilot FENCE_MARGIN, 2 m by default) plus the
     expected path deviation."""
-    plan_margin_m: float = 10.0
+    plan_margin_m: float = setting(10.0, ge=0)
     """Routes are planned this much farther (m) from every risk domain than the check asks:
     with plan_risk_fraction, the margin that keeps a fresh route passing its checks while
     the next reports move the predictions by a few metres (a smaller risk alone moves the
     ellipse's edge by about 3 % of its size)."""
-    protected_radius_m: float = 50.0
+    protected_radius_m: float = setting(50.0, gt=0)
     """Horizontal separation that counts as a loss of separation (the obstacles' radius r)."""
-    committed_horizon_s: float | None = 15.0
+    committed_horizon_s: float | None = setting(15.0, gt=0)
     """T_c (vehicle s): the chance constraint holds with the full predicted covariance over the
     next T_c seconds; beyond, routes are checked against the covariance capped at T_c
     (planner/chance.py states the guarantee). It must cover what the vehicle flies before a new
     check can change its route: the monitor period and report interval (about 1 s), the replan
     latency (under 1 s), and the braking to a hold (about 4 s at 10 m/s). None: no cap."""
-    cruise_speed_mps: float = 10.0
-    length_weight: float = 1.0
+    cruise_speed_mps: float = setting(10.0, gt=0)
+    length_weight: float = setting(1.0, ge=0, unit="1")
     """Route cost: flight time + length_weight x (distance / cruise speed). 1 weighs a second
     of delay and a second's worth of extra distance alike, so a route lets traffic pass by
     slowing or hovering rather than by flying a detour to lose time."""
-    alt_rel_m: float = 30.0
+    alt_rel_m: float = setting(30.0, gt=0)
     """Route altitude relative to home (m)."""
-    goal_radius_m: float = 5.0
-    time_budget_s: float = 0.1
+    goal_radius_m: float = setting(5.0, gt=0)
+    time_budget_s: float = setting(0.1, gt=0)
     """Wall-clock planning budget per plan (CC-RRT* stops at this or max_iterations), shared by
     the departure times tried side by side (loop.wait_options_s)."""
-    refine_s: float = 0.02
+    refine_s: float = setting(0.02, ge=0)
     """After the first route is found, CC-RRT* improves it for at most this long (wall s):
     replan latency counts, and shortcutting removes most of a first route's detours."""
-    restart_s: float = 0.015
+    restart_s: float = setting(0.015, gt=0)
     """A search that has found no route after this long (wall s) starts a fresh tree: with
     crossing traffic, fresh trees find routes that a long search misses (planner/rrt.py)."""
-    shortcut_budget_s: float = 0.01
+    shortcut_budget_s: float = setting(0.01, ge=0)
     """Wall-clock limit on shortcutting a planned route (each shortcut is checked exactly)."""
-    max_iterations: int = 20_000
-    executor: str = "process"
+    max_iterations: int = setting(20_000, gt=0)
+    executor: str = setting("process", choices=("process", "inline"))
     """Where plans are computed: "process" (a worker process: the MAVLink receive thread never
     waits for the planner) or "inline" (in the companion's own process)."""
-    work_rate_hz: float | None = None
+    work_rate_hz: float | None = setting(None, gt=0)
     """Count the planning budgets (time_budget_s, refine_s, restart_s, shortcut_budget_s) in
     planner work instead of wall seconds: iterations / work_rate_hz. The same seed then gives
     the same route on any machine and under any load (the lock-step simulation uses it);
     None: wall seconds, the latency a real flight needs."""
-    check_dt_s: float = 0.5
+    check_dt_s: float = setting(0.5, gt=0)
     """Time step of the moving-obstacle checks (the check is continuous between steps)."""
-    margin_m: float = 1000.0
+    margin_m: float = setting(1000.0, gt=0)
     """The planning box is the start-goal box grown by this much on every side."""
-    brake_decel_mps2: float = 2.5
+    brake_decel_mps2: float = setting(2.5, gt=0)
     """Deceleration the autopilot uses to stop at a position target (m/s^2): the replan point
     is put beyond the braking distance, so the vehicle keeps cruising while the new mission
     uploads and flies the checked timing."""
-    near_route_m: float = 300.0
+    near_route_m: float = setting(300.0, ge=0)
     """A new intruder predicted to pass within this of the remaining route triggers a replan."""
-    seed: int = 0
+    seed: int = setting(0, ge=0, lt=2**32)
+
+    @property
+    def risk(self) -> RiskModel:
+        """The risk model named by ``risk_model`` (``planner.chance.RISK_MODELS``)."""
+        return risk_model_named(self.risk_model)
+
+    def cross_field_errors(self) -> Iterator[tuple[str, str]]:
+        """(key, what is wrong) for each broken rule between the planning fields: every
+        obstacle's alpha_i <= risk_delta must be one the risk model allows."""
+        model = self.risk
+        if not model.admits(self.risk_delta):
+            limit = f"below {model.alpha_limit:g} with the {model.name} risk model"
+            yield "risk_delta", f"must be {limit}, got {self.risk_delta}"
 
 
 @dataclass
 class MissionConfig:
     """Mission building and transfer (companion/mission_items.py, mission_client.py)."""
 
-    acceptance_radius_m: float = 3.0
-    final_action: str = "land"
+    acceptance_radius_m: float = setting(3.0, gt=0)
+    final_action: str = setting("land", choices=("land", "loiter", "rtl"))
     """What the mission does at the goal: "land", "loiter" or "rtl"."""
-    takeoff_climb_mps: float = 2.5
+    takeoff_climb_mps: float = setting(2.5, gt=0)
     """Assumed climb rate while taking off (ArduCopter WPNAV_SPEED_UP default), for timing."""
-    takeoff_mission_alt_m: float = 3.0
+    takeoff_mission_alt_m: float = setting(3.0, gt=0)
     """After a GUIDED take-off (ArduCopter), the mission mode is entered above this height (m
     above home); the mission's take-off item finishes the climb."""
-    step_timeout_s: float = 1.5
-    item_timeout_s: float = 0.25
-    retries: int = 5
-    upload_deadline_s: float = 30.0
+    step_timeout_s: float = setting(1.5, gt=0)
+    item_timeout_s: float = setting(0.25, gt=0)
+    retries: int = setting(5, ge=0)
+    upload_deadline_s: float = setting(30.0, gt=0)
     """One upload attempt (MISSION_COUNT to the verifying download) ends by this deadline
     (timebase seconds: wall, or sim seconds in lock-step)."""
-    upload_retries: int = 3
+    upload_retries: int = setting(3, ge=0)
     """A failed upload is tried again this many times, after growing pauses
     (loop.retry_pause_s, doubling); then the safe action (loop.no_path_action) follows."""
-    uploader: str = "pymavlink"
+    uploader: str = setting("pymavlink", choices=("pymavlink", "mavsdk"))
     """"pymavlink" or "mavsdk" (MAVSDK-Python 4.x MissionRaw)."""
     mavsdk_connect: str | None = None
     """MAVSDK connection URL for the mavsdk uploader (e.g. udpout://127.0.0.1:14550); None
@@ -401,43 +527,43 @@ class MissionConfig:
 class LoopConfig:
     """The plan -> upload -> monitor -> replan loop (companion/guidance/machine.py, runner.py)."""
 
-    monitor_hz: float = 2.0
-    no_path_action: str = "hold"
+    monitor_hz: float = setting(2.0, gt=0)
+    no_path_action: str = setting("hold", choices=("hold", "rtl", "rally"))
     """Safe action when no feasible route exists: "hold" (hold at a point whose approach and a
     hover of hold_check_s pass the risk check: here if possible, else the nearest such point)
     or "rtl" (the autopilot's return to launch, not risk-checked), or "rally" (the nearest of
     the vehicle's rally points whose straight approach and a hover of hold_check_s there pass
     the check; a hold as "hold" when none does). Plans to the goal go on every tick, from the
     hold or rally point."""
-    wait_options_s: list[float] = field(default_factory=lambda: [10.0, 25.0])
+    wait_options_s: list[float] = setting(factory=lambda: [10.0, 25.0], gt=0)
     """Routes that wait this many vehicle seconds at the replan point before leaving are
     searched side by side with the one leaving at once; the earliest arrival wins (the wait is
     part of the checked route)."""
-    report_check_interval_s: float = 0.05
+    report_check_interval_s: float = setting(0.05, gt=0)
     """A traffic report wakes the monitor for a check at once, at most this often (wall s); a
     new track always does. Bounds the replan latency from a report without a check per report."""
-    hold_check_s: float = 30.0
+    hold_check_s: float = setting(30.0, gt=0)
     """How long a hold point must stay clear of every risk domain (vehicle seconds)."""
-    settle_s: float = 5.0
+    settle_s: float = setting(5.0, ge=0)
     """On the ground, wait this long (vehicle s) after the traffic intake starts listening
     before the first plan, so that it sees the traffic that is there (ADS-B reports come at
     about 1 Hz)."""
-    retry_pause_s: float = 1.0
+    retry_pause_s: float = setting(1.0, gt=0)
     """First pause (vehicle s) before retrying a refused or failed step (upload, arming, mode);
     it doubles with each further failure, up to 16 s."""
-    takeoff_timeout_s: float = 20.0
+    takeoff_timeout_s: float = setting(20.0, gt=0)
     """Armed in the mission mode but still on the ground after this long (vehicle s): disarm,
     retry later."""
-    connect_timeout_s: float = 60.0
+    connect_timeout_s: float = setting(60.0, gt=0)
     """Time (timebase s) to find the autopilot, a position fix and its home; requests are
     repeated with growing pauses meanwhile."""
     fly: bool = False
     """Arm, take off and switch to the mission mode after the first upload."""
     event_log: str | None = None
     """JSON-lines event log of every plan, upload and replan (None: none)."""
-    initial_latency_s: float = 0.5
+    initial_latency_s: float = setting(0.5, ge=0)
     """Assumed plan + upload latency (wall s) before one has been measured."""
-    max_duration_s: float | None = None
+    max_duration_s: float | None = setting(None, gt=0)
     """Stop after this many wall seconds (None: run until the goal is reached)."""
 
 
@@ -483,164 +609,39 @@ def config_from_dict(data: dict[str, Any], where: str = "config") -> CompanionCo
 
 
 def validate(cfg: CompanionConfig, where: str = "config") -> None:
-    """Raise ConfigError naming the first value out of its range."""
-    link, intake, tracking = cfg.link, cfg.intake, cfg.tracking
-    positive = {
-        "link.heartbeat_hz": link.heartbeat_hz,
-        "link.silence_s": link.silence_s,
-        "link.stream_rerequest_s": link.stream_rerequest_s,
-        "link.stream_tries": link.stream_tries,
-        "intake.max_speed_mps": intake.max_speed_mps,
-        "intake.max_vspeed_mps": intake.max_vspeed_mps,
-        "intake.utm_min_sigma_m": intake.utm_min_sigma_m,
-        "tracking.init_speed_sigma_mps": tracking.init_speed_sigma_mps,
-        "tracking.init_vspeed_sigma_mps": tracking.init_vspeed_sigma_mps,
-        "tracking.unknown_alt_sigma_m": tracking.unknown_alt_sigma_m,
-        "tracking.delete_after_s": tracking.delete_after_s,
-        "tracking.max_tracks": tracking.max_tracks,
-        "tracking.max_tentative": tracking.max_tentative,
-        "tracking.confirm_reports": tracking.confirm_reports,
-        "tracking.confirm_gap_s": tracking.confirm_gap_s,
-    }
-    for name, noise in [("intake.mavlink_noise", intake.mavlink_noise)] + [
-        (f"intake.adsb_noise.{k}", v) for k, v in intake.adsb_noise.items()
-    ]:
-        positive[f"{name}.pos_sigma_m"] = noise.pos_sigma_m
-        positive[f"{name}.alt_sigma_m"] = noise.alt_sigma_m
-        positive[f"{name}.vel_sigma_mps"] = noise.vel_sigma_mps
-    non_negative = {
-        "planning.length_weight": cfg.planning.length_weight,
-        "planning.plan_margin_m": cfg.planning.plan_margin_m,
-        "planning.fence_margin_m": cfg.planning.fence_margin_m,
-        "intake.max_tslc_s": intake.max_tslc_s,
-        "intake.tslc_fresh_s": intake.tslc_fresh_s,
-        "intake.tslc_growth_mps": intake.tslc_growth_mps,
-        "intake.min_report_interval_s": intake.min_report_interval_s,
-        "intake.duplicate_window_s": intake.duplicate_window_s,
-        "intake.pressure_alt_extra_sigma_m": intake.pressure_alt_extra_sigma_m,
-        "tracking.accel_psd_m2ps3": tracking.accel_psd_m2ps3,
-        "tracking.vert_accel_psd_m2ps3": tracking.vert_accel_psd_m2ps3,
-        "tracking.vertical_margin_m": tracking.vertical_margin_m,
-    }
-    if tracking.predict_accel_psd_m2ps3 is not None:
-        non_negative["tracking.predict_accel_psd_m2ps3"] = tracking.predict_accel_psd_m2ps3
-    non_negative["tracking.hover_speed_mps"] = tracking.hover_speed_mps
-    for kind, m in tracking.manoeuvre.items():
-        non_negative[f"tracking.manoeuvre.{kind}.sigma_mps"] = m.sigma_mps
-        non_negative[f"tracking.manoeuvre.{kind}.tau_s"] = m.tau_s
-        non_negative[f"tracking.manoeuvre.{kind}.full_speed_mps"] = m.full_speed_mps
-        if m.hover_sigma_mps is not None:
-            non_negative[f"tracking.manoeuvre.{kind}.hover_sigma_mps"] = m.hover_sigma_mps
-            if m.hover_sigma_mps > m.sigma_mps:
-                raise ConfigError(
-                    f"{where}: tracking.manoeuvre.{kind}.hover_sigma_mps ({m.hover_sigma_mps}) "
-                    f"must be at most sigma_mps ({m.sigma_mps}); equal turns the speed "
-                    "dependence off"
-                )
-            if not m.full_speed_mps > 0.0:
-                raise ConfigError(
-                    f"{where}: tracking.manoeuvre.{kind}.full_speed_mps must be > 0 with "
-                    f"hover_sigma_mps, got {m.full_speed_mps}"
-                )
-    for table in ("accel_psd_by_emitter", "predict_accel_psd_by_emitter"):
-        for k, v in getattr(tracking, table).items():
-            non_negative[f"tracking.{table}.{k}"] = v
-    for rate_name, rate in link.streams_hz.items():
-        non_negative[f"link.streams_hz.{rate_name}"] = rate
-    for name, value in positive.items():
-        if not value > 0:
-            raise ConfigError(f"{where}: {name} must be > 0, got {value}")
-    for name, value in non_negative.items():
-        if not value >= 0:
-            raise ConfigError(f"{where}: {name} must be >= 0, got {value}")
-    if not 0.0 < tracking.gate_prob < 1.0:
-        raise ConfigError(
-            f"{where}: tracking.gate_prob must be in (0, 1), got {tracking.gate_prob}"
-        )
-    if not 0.0 <= tracking.hover_prob < 1.0:
-        raise ConfigError(
-            f"{where}: tracking.hover_prob must be in [0, 1), got {tracking.hover_prob}"
-        )
-    if not 0.0 <= tracking.set_aside_prob < 1.0:
-        raise ConfigError(
-            f"{where}: tracking.set_aside_prob must be in [0, 1), got {tracking.set_aside_prob}"
-        )
-    if "default" not in intake.adsb_noise:
-        raise ConfigError(f"{where}: intake.adsb_noise needs a 'default' entry")
-    _validate_loop_sections(cfg, where)
+    """Raise ConfigError naming the first key whose value breaks its declaration (``Spec``) or
+    a cross-field rule (``cross_field_errors``); sections in order, each field before the rules
+    of the dataclass that holds it."""
+    first = next(_problems(cfg, ""), None)
+    if first is not None:
+        key, problem = first
+        raise ConfigError(f"{where}: {key} {problem}")
 
 
-def _validate_loop_sections(cfg: CompanionConfig, where: str) -> None:
-    """Ranges of the planning, mission and loop sections."""
-    planning, mission, loop = cfg.planning, cfg.mission, cfg.loop
-    positive = {
-        "planning.protected_radius_m": planning.protected_radius_m,
-        "planning.cruise_speed_mps": planning.cruise_speed_mps,
-        "planning.alt_rel_m": planning.alt_rel_m,
-        "planning.goal_radius_m": planning.goal_radius_m,
-        "planning.time_budget_s": planning.time_budget_s,
-        "planning.restart_s": planning.restart_s,
-        "planning.max_iterations": planning.max_iterations,
-        "planning.check_dt_s": planning.check_dt_s,
-        "planning.margin_m": planning.margin_m,
-        "planning.brake_decel_mps2": planning.brake_decel_mps2,
-        "mission.acceptance_radius_m": mission.acceptance_radius_m,
-        "mission.takeoff_climb_mps": mission.takeoff_climb_mps,
-        "mission.takeoff_mission_alt_m": mission.takeoff_mission_alt_m,
-        "mission.step_timeout_s": mission.step_timeout_s,
-        "mission.item_timeout_s": mission.item_timeout_s,
-        "mission.upload_deadline_s": mission.upload_deadline_s,
-        "loop.monitor_hz": loop.monitor_hz,
-        "loop.report_check_interval_s": loop.report_check_interval_s,
-        "loop.hold_check_s": loop.hold_check_s,
-    }
-    positive["loop.retry_pause_s"] = loop.retry_pause_s
-    positive["loop.takeoff_timeout_s"] = loop.takeoff_timeout_s
-    positive["loop.connect_timeout_s"] = loop.connect_timeout_s
-    if planning.work_rate_hz is not None:
-        positive["planning.work_rate_hz"] = planning.work_rate_hz
-    if planning.committed_horizon_s is not None:
-        positive["planning.committed_horizon_s"] = planning.committed_horizon_s
-    if planning.fence_refresh_s is not None and not planning.fence_refresh_s >= 0:
-        raise ConfigError(f"{where}: planning.fence_refresh_s must be >= 0, got "
-                          f"{planning.fence_refresh_s}")  # fmt: skip
-    for i, wait in enumerate(loop.wait_options_s):
-        positive[f"loop.wait_options_s[{i}]"] = wait
-    for name, value in positive.items():
-        if not value > 0:
-            raise ConfigError(f"{where}: {name} must be > 0, got {value}")
-    for name, value, lo, hi in (
-        ("planning.risk_delta", planning.risk_delta, 0.0, 1.0),
-        ("planning.plan_risk_fraction", planning.plan_risk_fraction, 0.0, 1.0),
-    ):
-        if not lo < value <= hi or (name == "planning.risk_delta" and value >= 1.0):
-            raise ConfigError(f"{where}: {name} must be in ({lo}, {hi}), got {value}")
-    choices = {
-        "mission.final_action": (mission.final_action, ("land", "loiter", "rtl")),
-        "mission.uploader": (mission.uploader, ("pymavlink", "mavsdk")),
-        "planning.executor": (planning.executor, ("process", "inline")),
-        "loop.no_path_action": (loop.no_path_action, ("hold", "rtl", "rally")),
-        "planning.risk_model": (planning.risk_model, RISK_MODELS),
-    }
-    for name, (value, allowed) in choices.items():
-        if value not in allowed:
-            raise ConfigError(f"{where}: {name} must be one of {', '.join(allowed)}, got {value!r}")
-    if planning.risk_model == "halfplane" and planning.risk_delta >= 0.5:
-        raise ConfigError(
-            f"{where}: planning.risk_delta must be below 0.5 with the halfplane risk model, got "
-            f"{planning.risk_delta}"
-        )
-    for name, count in (("mission.retries", mission.retries),
-                        ("mission.upload_retries", mission.upload_retries)):  # fmt: skip
-        if count < 0:
-            raise ConfigError(f"{where}: {name} must be >= 0, got {count}")
-    for name, value in (
-        ("planning.refine_s", planning.refine_s),
-        ("planning.shortcut_budget_s", planning.shortcut_budget_s),
-        ("loop.settle_s", loop.settle_s),
-    ):
-        if not value >= 0:
-            raise ConfigError(f"{where}: {name} must be >= 0, got {value}")
+def _problems(obj: Any, path: str) -> Iterator[tuple[str, str]]:
+    """(key, what is wrong) for every broken declaration in a config dataclass, depth first."""
+    for f in dataclasses.fields(obj):
+        yield from _value_problems(getattr(obj, f.name), spec_of(f), _join(path, f.name))
+    if hasattr(obj, "cross_field_errors"):
+        for name, problem in obj.cross_field_errors():
+            yield _join(path, name), problem
+
+
+def _value_problems(value: Any, spec: Spec | None, key: str) -> Iterator[tuple[str, str]]:
+    if value is None:  # an optional key left unset
+        return
+    if dataclasses.is_dataclass(value):
+        yield from _problems(value, key)
+    elif isinstance(value, dict):
+        for k, v in value.items():
+            yield from _value_problems(v, spec, f"{key}.{k}")
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            yield from _value_problems(v, spec, f"{key}[{i}]")
+    elif spec is not None:
+        problem = spec.problem(value)
+        if problem is not None:
+            yield key, problem
 
 
 def _build(cls: type, data: Any, where: str, key_path: str) -> Any:

@@ -18,7 +18,7 @@ from scipy.stats import norm
 
 from companion.airspace import Airspace
 from companion.config import PlanningConfig
-from planner.chance import RiskModel, allocate_risk, risk_model_named
+from planner.chance import RiskModel, allocate_risk
 from planner.obstacles import ConstantVelocityObstacle
 from planner.risk import RiskChecker
 from planner.rrt import PlannerConfig, plan_alternatives
@@ -173,7 +173,7 @@ def check_route(
     if (not obstacles and not airspace) or len(pts) < 2:
         return RouteCheck(True, -1, 0.0, len(obstacles))
     horizon = float(times_s[-1]) + 2.0 * cfg.check_dt_s
-    thresholds = thresholds_for(obstacles, cfg.risk_delta, risk_model_named(cfg.risk_model))
+    thresholds = thresholds_for(obstacles, cfg.risk_delta, cfg.risk)
     checker = RiskChecker.build(
         obstacles, thresholds, cfg.check_dt_s, horizon, airspace.zones, airspace.check_margin_m
     )
