@@ -69,7 +69,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from planner.geometry import segment_hits
 from planner.scenario import Scenario
-from planner.zones import Zone, zone_arrays, zones_segment_ok
+from planner.zones import Zone, ZoneBundle, zone_arrays, zones_segment_ok
 
 DEFAULT_SIDES = 1024
 _CHUNK_ELEMENTS = 1_000_000  # points x polygon vertices handled per numpy block (memory bound)
@@ -98,7 +98,7 @@ def _segments_clear(
     means: np.ndarray,
     shapes: np.ndarray,
     radii: np.ndarray,
-    zones: tuple,
+    zones: ZoneBundle,
 ) -> np.ndarray:
     """For each segment a[e]-b[e], True when it keeps clear of every grown risk domain and keeps
     to every zone (``zones``: the ``planner.zones.zone_arrays`` bundle).

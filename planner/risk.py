@@ -2,7 +2,10 @@
 inside the deterministic zones, ``planner.zones``)?
 
 This is the planner's validity checker and motion validator (in OMPL's sense): the searches in
-``planner.rrt`` never know why a motion is unsafe, they only ask this module.
+``planner.rrt`` and ``planner.tree`` never know why a motion is unsafe, they only ask this
+module. They hold a ``RiskBundle`` and hand it back unopened to the compiled questions
+``motion_free`` (is the motion free?), ``motion_penalty`` (its Eq. 5 penalty) and
+``time_varying`` (can the answer depend on when the motion is flown?).
 
 Static obstacles: risk domain i is the ellipse (mu_i, k_i Sigma_i), k_i = F^-1(1 - alpha_i, 2)
 (Eq. 9), grown by the obstacle's radius r_i; edges are decided exactly (``planner.geometry``).
@@ -25,6 +28,7 @@ This is the discrete-time constraint of Eq. 5 made continuous at the cost of a s
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -32,11 +36,23 @@ from numba import njit
 from planner.geometry import point_ellipse_distance, segment_hits
 from planner.obstacles import Obstacle
 from planner.scenario import Scenario
-from planner.zones import Zone, zone_arrays, zones_segment_ok
+from planner.zones import Zone, ZoneBundle, zone_arrays, zones_segment_ok
 
-# The risk bundle (``RiskChecker.arrays``): the only thing the searches hold of the risk model,
-# passed back to ``motion_free`` and ``motion_penalty`` unopened.
-R_ST_CEN, R_ST_SHP, R_ST_RAD, R_MV_CEN, R_MV_SHP, R_MV_RAD, R_DT, R_ZONES = range(8)
+
+class RiskBundle(NamedTuple):
+    """Grown risk domains and zones as the compiled checks read them (``RiskChecker.build``):
+    the only thing the searches hold of the risk model. Static obstacles: centre, shape
+    [s11, s12, s22] of k Sigma, radius; moving ones the same per time step of ``dt_s``. ENU m,
+    seconds on the planner clock."""
+
+    st_cen: np.ndarray  # (B, 2)
+    st_shp: np.ndarray  # (B, 3)
+    st_rad: np.ndarray  # (B,)
+    mv_cen: np.ndarray  # (M, J, 2)
+    mv_shp: np.ndarray  # (M, J, 3)
+    mv_rad: np.ndarray  # (M, J)
+    dt_s: float
+    zones: ZoneBundle
 
 
 @njit(cache=True, nogil=True)
@@ -166,26 +182,48 @@ def clearance_penalty(
 
 
 @njit(cache=True, nogil=True)
-def motion_free(risk, ax: float, ay: float, bx: float, by: float, ta: float, tb: float) -> bool:
+def motion_free(
+    risk: RiskBundle, ax: float, ay: float, bx: float, by: float, ta: float, tb: float
+) -> bool:
     """The straight motion a (at ta) -> b (at tb) is clear of every grown risk domain (a == b:
-    a hover) and keeps to every deterministic zone (``planner.zones``). ``risk`` is the bundle
-    of ``RiskChecker.arrays``."""
-    return zones_segment_ok(risk[R_ZONES], ax, ay, bx, by) and edge_free_arrays(
-        ax, ay, bx, by, ta, tb, risk[R_ST_CEN], risk[R_ST_SHP], risk[R_ST_RAD], risk[R_MV_CEN],
-        risk[R_MV_SHP], risk[R_MV_RAD], risk[R_DT],
+    a hover) and keeps to every deterministic zone (``planner.zones``)."""
+    return zones_segment_ok(risk.zones, ax, ay, bx, by) and edge_free_arrays(
+        ax, ay, bx, by, ta, tb, risk.st_cen, risk.st_shp, risk.st_rad, risk.mv_cen, risk.mv_shp,
+        risk.mv_rad, risk.dt_s,
     )  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
 def motion_penalty(
-    risk, ax: float, ay: float, bx: float, by: float, ta: float, tb: float, weight: float,
-    scale_m: float,
+    risk: RiskBundle, ax: float, ay: float, bx: float, by: float, ta: float, tb: float,
+    weight: float, scale_m: float,
 ) -> float:  # fmt: skip
     """The Eq. 5 clearance penalty of the motion (s), ``clearance_penalty`` over the bundle."""
     return clearance_penalty(
-        ax, ay, bx, by, ta, tb, risk[R_ST_CEN], risk[R_ST_SHP], risk[R_MV_CEN], risk[R_MV_SHP],
-        risk[R_DT], weight, scale_m,
+        ax, ay, bx, by, ta, tb, risk.st_cen, risk.st_shp, risk.mv_cen, risk.mv_shp, risk.dt_s,
+        weight, scale_m,
     )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def time_varying(risk: RiskBundle) -> bool:
+    """Whether a motion is free can depend on when it is flown (there are moving obstacles):
+    then a search must try slower motions and waits, and re-check the motions whose times it
+    changes; otherwise only where a motion goes matters."""
+    return risk.mv_cen.shape[0] > 0
+
+
+@njit(cache=True, nogil=True)
+def first_blocked_leg(risk: RiskBundle, points: np.ndarray, times_s: np.ndarray) -> int:
+    """The first leg i (points[i] at times_s[i] -> points[i + 1]) that ``motion_free`` refuses,
+    or -1. Compiled so that a path costs one call from Python, not one per leg."""
+    for i in range(points.shape[0] - 1):
+        if not motion_free(
+            risk, points[i, 0], points[i, 1], points[i + 1, 0], points[i + 1, 1], times_s[i],
+            times_s[i + 1],
+        ):  # fmt: skip
+            return i
+    return -1
 
 
 def _shape_entries(shapes: np.ndarray) -> np.ndarray:
@@ -202,22 +240,12 @@ def _dominates(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class RiskChecker:
-    """Grown risk domains of a scenario's obstacles, as flat arrays the compiled search reads.
+    """A scenario's risk domains and zones (``bundle``) with the checks the searches and the
+    companion ask of them from Python; ``horizon_s`` is how far ahead the moving obstacles'
+    domains are known (planner clock, s): a motion that ends later is not free."""
 
-    ``st_*`` hold static obstacles (centre (B,2), shape [s11,s12,s22] (B,3) of k Sigma, radius
-    (B,)); ``mv_*`` hold moving ones per time step (B, J, ...); ``zones`` the deterministic zones
-    (``planner.zones.zone_arrays``). Times are on the planner clock (s).
-    """
-
-    st_cen: np.ndarray
-    st_shp: np.ndarray
-    st_rad: np.ndarray
-    mv_cen: np.ndarray
-    mv_shp: np.ndarray
-    mv_rad: np.ndarray
-    dt_s: float
+    bundle: RiskBundle
     horizon_s: float
-    zones: tuple
 
     @classmethod
     def build(
@@ -254,17 +282,17 @@ class RiskChecker:
                 mv_cen[i] = 0.5 * (means[:-1] + means[1:])
                 mv_shp[i] = _shape_entries(k * upper)
                 mv_rad[i] = obs.radius + 0.5 * np.linalg.norm(means[1:] - means[:-1], axis=1)
-        return cls(
-            np.ascontiguousarray(st_cen),
-            np.ascontiguousarray(st_shp),
-            st_rad,
-            mv_cen,
-            mv_shp,
-            mv_rad,
-            float(dt_s),
-            float(n_steps * dt_s if moving else horizon_s),
-            zone_arrays(zones, zone_margin_m),
+        bundle = RiskBundle(
+            st_cen=np.ascontiguousarray(st_cen),
+            st_shp=np.ascontiguousarray(st_shp),
+            st_rad=st_rad,
+            mv_cen=mv_cen,
+            mv_shp=mv_shp,
+            mv_rad=mv_rad,
+            dt_s=float(dt_s),
+            zones=zone_arrays(zones, zone_margin_m),
         )
+        return cls(bundle, float(n_steps * dt_s if moving else horizon_s))
 
     @classmethod
     def for_scenario(cls, scenario: Scenario, dt_s: float = 0.5, horizon_s: float = 600.0):
@@ -273,29 +301,12 @@ class RiskChecker:
             scenario.zone_margin_m,
         )  # fmt: skip
 
-    @property
-    def has_moving(self) -> bool:
-        return self.mv_cen.shape[0] > 0
-
-    def arrays(self) -> tuple:
-        """The risk bundle (``R_*`` order) that ``motion_free`` and ``motion_penalty`` read."""
-        return (
-            self.st_cen,
-            self.st_shp,
-            self.st_rad,
-            self.mv_cen,
-            self.mv_shp,
-            self.mv_rad,
-            self.dt_s,
-            self.zones,
-        )
-
     def edge_free(self, a: np.ndarray, b: np.ndarray, ta: float, tb: float) -> bool:
         """The straight motion a (at ta s) -> b (at tb s) is clear of every grown risk domain
         and keeps to the zones (``motion_free``)."""
         return bool(
             motion_free(
-                self.arrays(),
+                self.bundle,
                 float(a[0]),
                 float(a[1]),
                 float(b[0]),
@@ -307,10 +318,14 @@ class RiskChecker:
 
     def path_free(self, points: np.ndarray, times_s: np.ndarray) -> tuple[bool, int]:
         """(True, -1) when every leg is free at the times it is flown, else (False, leg index)."""
-        for i in range(len(points) - 1):
-            if not self.edge_free(points[i], points[i + 1], times_s[i], times_s[i + 1]):
-                return False, i
-        return True, -1
+        leg = int(
+            first_blocked_leg(
+                self.bundle,
+                np.ascontiguousarray(points, dtype=float),
+                np.ascontiguousarray(times_s, dtype=float),
+            )
+        )
+        return leg < 0, leg
 
     def path_penalty(
         self, points: np.ndarray, times_s: np.ndarray, weight: float, scale_m: float
@@ -318,6 +333,7 @@ class RiskChecker:
         """Sum of the Eq. 5 penalty over the path's time steps (seconds)."""
         if weight <= 0.0:
             return 0.0
+        b = self.bundle
         return float(
             sum(
                 clearance_penalty(
@@ -327,11 +343,11 @@ class RiskChecker:
                     points[i + 1, 1],
                     times_s[i],
                     times_s[i + 1],
-                    self.st_cen,
-                    self.st_shp,
-                    self.mv_cen,
-                    self.mv_shp,
-                    self.dt_s,
+                    b.st_cen,
+                    b.st_shp,
+                    b.mv_cen,
+                    b.mv_shp,
+                    b.dt_s,
                     weight,
                     scale_m,
                 )

@@ -194,22 +194,23 @@ class _Search:
         )  # fmt: skip
         self.tree = T.tree_bundle(scenario.start, cap)
         self.work = T.work_bundle(cap)
-        T.rebuild_grid(self.tree, self.prob[T.P_LO], self.prob[T.P_HI], self.eta)
+        T.rebuild_grid(self.tree, self.prob.lo, self.prob.hi, self.eta)
         if (
             T.goal_entry(*scenario.start, *scenario.start, *scenario.goal, scenario.goal_radius)
             >= 0
         ):
-            self.tree[T.T_GOALS][0] = 0
-            self.ints[T.I_GOALS] = 1
-            self.tree[T.T_FLT][T.F_BEST] = 0.0
+            self.tree.goals[0] = 0
+            self.state["goals"] = 1
+            self.state["best_cost_s"] = 0.0
 
     @property
-    def ints(self) -> np.ndarray:
-        return self.tree[T.T_INTS]
+    def state(self) -> np.void:
+        """The tree's counters (``planner.tree.STATE``), a view: writes reach the tree."""
+        return self.tree.state[0]
 
     @property
     def capacity(self) -> int:
-        return self.tree[T.T_POS].shape[0]
+        return self.tree.pos.shape[0]
 
     def run(self, n_iter: int, stop_on_first: bool) -> None:
         cfg = self.cfg
@@ -224,31 +225,31 @@ class _Search:
         )
         informed = cfg.informed and cfg.algorithm == "rrtstar"
         T.run_iterations(n_iter, stop_on_first, rewire, informed, self.prob,
-                         self.checker.arrays(), self.tree, self.work)  # fmt: skip
+                         self.checker.bundle, self.tree, self.work)  # fmt: skip
 
     @property
     def iterations(self) -> int:
-        return int(self.ints[T.I_ITERS])
+        return int(self.state["iters"])
 
     @property
     def nodes(self) -> int:
-        return int(self.ints[T.I_NODES])
+        return int(self.state["nodes"])
 
     @property
     def best_cost_s(self) -> float:
-        return float(self.tree[T.T_FLT][T.F_BEST])
+        return float(self.state["best_cost_s"])
 
     def extract(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Best timed path: root .. parent of the best goal node (a hover where an edge waits),
         then its entry point into the goal region."""
-        if self.ints[T.I_GOALS] == 0:
+        if self.state["goals"] == 0:
             return None
         sc = self.scenario
         g, _ = T.best_goal_cost(self.tree, sc.goal, sc.goal_radius)
         if g < 0:
             return None
-        pos, parent = self.tree[T.T_POS], self.tree[T.T_PARENT]
-        arrive, wait = self.tree[T.T_ARRIVE], self.tree[T.T_WAIT]
+        pos, parent = self.tree.pos, self.tree.parent
+        arrive, wait = self.tree.arrive, self.tree.leg_wait
         chain = [g]
         while parent[chain[-1]] >= 0:
             chain.append(int(parent[chain[-1]]))
@@ -604,16 +605,14 @@ def _finish(
     search, scenario, checker = alt.search, alt.scenario, alt.checker
     n = search.nodes
     tree = Tree(
-        search.tree[T.T_POS][:n].copy(),
-        search.tree[T.T_PARENT][:n].copy(),
-        search.tree[T.T_COST][:n].copy(),
+        search.tree.pos[:n].copy(), search.tree.parent[:n].copy(), search.tree.cost[:n].copy()
     )
     common = dict(
         iterations=search.iterations,
         nodes=search.nodes,
         time_s=elapsed,
         first_solution_s=alt.first_s,
-        first_solution_iter=int(search.ints[T.I_FIRST_ITER]) if alt.first_s is not None else None,
+        first_solution_iter=int(search.state["first_iter"]) if alt.first_s is not None else None,
         alpha=scenario.alphas.tolist(),
         delta=scenario.risk_bound,
         tree=tree,

@@ -22,10 +22,12 @@ speed), and the rewire is refused if any fails, so every edge of the tree is fea
 times it would be flown.
 
 **The validity interface** (OMPL's habit): the search asks ``planner.risk``'s
-``motion_free(risk, ...)`` and ``motion_penalty(risk, ...)`` about motions and never looks
-inside ``risk``, a bundle of the risk model's own arrays. The search's other arguments travel as
-three bundles too: ``prob`` (bounds, start, goal, steering, speeds; ``problem_bundle``),
-``tree`` (the tree's arrays, updated in place) and ``work`` (scratch buffers).
+``motion_free(risk, ...)`` and ``motion_penalty(risk, ...)`` about motions, and
+``time_varying(risk)`` whether their times matter, and never looks inside ``risk``, the risk
+model's ``RiskBundle``. The search's other arguments travel as named bundles too: ``prob``
+(``Problem``: bounds, start, goal, steering, speeds), ``tree`` (``TreeArrays``: the tree,
+updated in place, with its counters in ``state``, one ``STATE`` record) and ``work``
+(``Work``: scratch buffers).
 
 Everything here is compiled with numba: a pure-numpy RRT* managed about 3 000 iterations per
 second on this machine, well below the 30 000 target, because each iteration does dozens of tiny
@@ -37,15 +39,13 @@ O(1) expected per query.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from planner.risk import R_MV_CEN, motion_free, motion_penalty
+from planner.risk import motion_free, motion_penalty, time_varying
 
-# Indices into the integer and float state vectors of a tree.
-I_NODES, I_GOALS, I_ITERS, I_REBUILT, I_NCX, I_NCY, I_FIRST_ITER, I_REWIRES = range(8)
-F_CELL, F_BEST = range(2)
 MAX_CELLS = 1 << 18
 
 # Motions tried when extending toward a sample with moving obstacles, in order of arrival:
@@ -65,14 +65,70 @@ OPTIONS = np.array(
     ]
 )
 
-# Fields of the ``tree`` bundle (``tree_bundle``) and of the ``work`` bundle.
-(T_POS, T_PARENT, T_COST, T_ARRIVE, T_SPEED, T_WAIT, T_CHILD, T_SIB, T_GOALS, T_HEAD, T_NXT,
- T_INTS, T_FLT) = range(13)  # fmt: skip
-W_NEAR, W_NEAR_COST, W_STACK, W_NODE, W_COST, W_TIME, W_TRIED = range(7)
 
-# Fields of the ``prob`` bundle.
-(P_LO, P_HI, P_START, P_GOAL, P_GOAL_R, P_BIAS, P_ETA, P_GAMMA, P_SPEED, P_PEN_W, P_PEN_S,
- P_LEN_W, P_OPTIONS) = range(13)  # fmt: skip
+class Problem(NamedTuple):
+    """The search's problem (``problem_bundle``): ENU m, s, m/s."""
+
+    lo: np.ndarray  # (2,) lower corner of the bounds
+    hi: np.ndarray  # (2,) upper corner
+    start: np.ndarray  # (2,)
+    goal: np.ndarray  # (2,) centre of the goal region
+    goal_radius: float
+    goal_bias: float  # probability of sampling in the goal region
+    eta: float  # max steer step
+    gamma: float  # RRT* Near constant
+    speed: float  # cruise speed
+    penalty_weight: float  # Eq. 5 penalty weight (0: off)
+    penalty_scale_m: float
+    length_weight: float  # cost: time + length_weight x distance / cruise speed
+    options: np.ndarray  # (K, 2) ``OPTIONS``
+
+
+# The tree's counters: one record, updated in place by the kernels.
+STATE = np.dtype(
+    [
+        ("nodes", np.int64),
+        ("goals", np.int64),  # goal nodes found (entries of ``TreeArrays.goals``)
+        ("iters", np.int64),
+        ("rebuilt", np.int64),  # node count at the last grid rebuild
+        ("ncx", np.int64),  # grid cells along x
+        ("ncy", np.int64),
+        ("first_iter", np.int64),  # the iteration of the first solution (-1: none yet)
+        ("rewires", np.int64),
+        ("cell_m", np.float64),  # grid cell size
+        ("best_cost_s", np.float64),  # cheapest cost into the goal region (inf: none)
+    ]
+)
+
+
+class TreeArrays(NamedTuple):
+    """The search tree (``tree_bundle``), updated in place: per node (capacity N) and the grid
+    over the bounds that Nearest and Near search."""
+
+    pos: np.ndarray  # (N, 2) m
+    parent: np.ndarray  # (N,) -1 at the root
+    cost: np.ndarray  # (N,) s
+    arrive: np.ndarray  # (N,) s, planner clock
+    leg_speed: np.ndarray  # (N,) m/s of the edge into the node
+    leg_wait: np.ndarray  # (N,) s: hover at the parent before that edge
+    child_head: np.ndarray  # (N,) first child, -1: none
+    sib_next: np.ndarray  # (N,) next sibling, -1: none
+    goals: np.ndarray  # (N,) the goal nodes, ``state["goals"]`` of them
+    grid_head: np.ndarray  # (MAX_CELLS,) first node of each grid cell, -1: none
+    grid_next: np.ndarray  # (N,) next node in the same cell
+    state: np.ndarray  # (1,) ``STATE``
+
+
+class Work(NamedTuple):
+    """Scratch buffers of the search (``work_bundle``)."""
+
+    near: np.ndarray  # Near's node ids
+    near_cost: np.ndarray  # their lowest possible costs through the new node
+    stack: np.ndarray  # a rewire's subtree walk
+    node: np.ndarray  # ... its nodes,
+    cost: np.ndarray  # their new costs
+    time: np.ndarray  # and arrival times
+    tried: np.ndarray  # (K,) motions already tried
 
 
 def problem_bundle(
@@ -89,59 +145,59 @@ def problem_bundle(
     penalty_scale_m: float,
     length_weight: float,
     options: np.ndarray,
-) -> tuple:
-    """The search's problem, in the order the kernels index it (``P_*``)."""
-    return (
-        np.ascontiguousarray(lo, dtype=float),
-        np.ascontiguousarray(hi, dtype=float),
-        np.ascontiguousarray(start, dtype=float),
-        np.ascontiguousarray(goal, dtype=float),
-        float(goal_radius),
-        float(goal_bias),
-        float(eta),
-        float(gamma),
-        float(speed),
-        float(penalty_weight),
-        float(penalty_scale_m),
-        float(length_weight),
-        np.ascontiguousarray(options, dtype=float),
+) -> Problem:
+    """The search's problem with the types the kernels are compiled for."""
+    return Problem(
+        lo=np.ascontiguousarray(lo, dtype=float),
+        hi=np.ascontiguousarray(hi, dtype=float),
+        start=np.ascontiguousarray(start, dtype=float),
+        goal=np.ascontiguousarray(goal, dtype=float),
+        goal_radius=float(goal_radius),
+        goal_bias=float(goal_bias),
+        eta=float(eta),
+        gamma=float(gamma),
+        speed=float(speed),
+        penalty_weight=float(penalty_weight),
+        penalty_scale_m=float(penalty_scale_m),
+        length_weight=float(length_weight),
+        options=np.ascontiguousarray(options, dtype=float),
     )
 
 
-def tree_bundle(start: np.ndarray, capacity: int) -> tuple:
-    """Empty tree arrays for ``capacity`` nodes with the root at ``start`` (order ``T_*``)."""
+def tree_bundle(start: np.ndarray, capacity: int) -> TreeArrays:
+    """An empty tree for ``capacity`` nodes with the root at ``start``."""
     pos = np.zeros((capacity, 2))
     pos[0] = start
-    ints = np.zeros(8, dtype=np.int64)
-    ints[I_NODES] = 1
-    ints[I_FIRST_ITER] = -1
-    return (
-        pos,
-        np.full(capacity, -1, dtype=np.int64),  # parent
-        np.zeros(capacity),  # cost (s)
-        np.zeros(capacity),  # arrive (s, planner clock)
-        np.zeros(capacity),  # leg_speed (m/s) of the edge into the node
-        np.zeros(capacity),  # leg_wait (s): hover at the parent before that edge
-        np.full(capacity, -1, dtype=np.int64),  # child_head
-        np.full(capacity, -1, dtype=np.int64),  # sib_next
-        np.zeros(capacity, dtype=np.int64),  # goals
-        np.full(MAX_CELLS, -1, dtype=np.int64),  # grid head
-        np.full(capacity, -1, dtype=np.int64),  # grid next
-        ints,
-        np.array([0.0, np.inf]),  # flt: cell size, best cost
+    state = np.zeros(1, dtype=STATE)
+    state["nodes"] = 1
+    state["first_iter"] = -1
+    state["best_cost_s"] = np.inf
+    return TreeArrays(
+        pos=pos,
+        parent=np.full(capacity, -1, dtype=np.int64),
+        cost=np.zeros(capacity),
+        arrive=np.zeros(capacity),
+        leg_speed=np.zeros(capacity),
+        leg_wait=np.zeros(capacity),
+        child_head=np.full(capacity, -1, dtype=np.int64),
+        sib_next=np.full(capacity, -1, dtype=np.int64),
+        goals=np.zeros(capacity, dtype=np.int64),
+        grid_head=np.full(MAX_CELLS, -1, dtype=np.int64),
+        grid_next=np.full(capacity, -1, dtype=np.int64),
+        state=state,
     )
 
 
-def work_bundle(capacity: int) -> tuple:
-    """Scratch buffers of the search (order ``W_*``)."""
-    return (
-        np.zeros(4096, dtype=np.int64),
-        np.zeros(4096),
-        np.zeros(capacity, dtype=np.int64),
-        np.zeros(capacity, dtype=np.int64),
-        np.zeros(capacity),
-        np.zeros(capacity),
-        np.zeros(OPTIONS.shape[0], dtype=np.bool_),
+def work_bundle(capacity: int) -> Work:
+    """Scratch buffers of the search for a tree of ``capacity`` nodes."""
+    return Work(
+        near=np.zeros(4096, dtype=np.int64),
+        near_cost=np.zeros(4096),
+        stack=np.zeros(capacity, dtype=np.int64),
+        node=np.zeros(capacity, dtype=np.int64),
+        cost=np.zeros(capacity),
+        time=np.zeros(capacity),
+        tried=np.zeros(OPTIONS.shape[0], dtype=np.bool_),
     )
 
 
@@ -161,30 +217,30 @@ def _cell_xy(x, y, lo, hc, ncx, ncy):
 @njit(cache=True, nogil=True)
 def rebuild_grid(tree, lo, hi, hc):
     """Re-bucket every node into a grid of cell size >= ``hc`` (m) over the bounds."""
-    pos, head, nxt, ints, flt = tree[T_POS], tree[T_HEAD], tree[T_NXT], tree[T_INTS], tree[T_FLT]
+    pos, head, nxt, st = tree.pos, tree.grid_head, tree.grid_next, tree.state[0]
     w = hi[0] - lo[0]
     h = hi[1] - lo[1]
     hc = max(hc, math.sqrt(w * h / MAX_CELLS) * 1.001)
     ncx = max(1, int(math.ceil(w / hc)))
     ncy = max(1, int(math.ceil(h / hc)))
     head[: ncx * ncy] = -1
-    for i in range(ints[I_NODES]):
+    for i in range(st.nodes):
         cx, cy = _cell_xy(pos[i, 0], pos[i, 1], lo, hc, ncx, ncy)
         c = cy * ncx + cx
         nxt[i] = head[c]
         head[c] = i
-    ints[I_NCX] = ncx
-    ints[I_NCY] = ncy
-    ints[I_REBUILT] = ints[I_NODES]
-    flt[F_CELL] = hc
+    st.ncx = ncx
+    st.ncy = ncy
+    st.rebuilt = st.nodes
+    st.cell_m = hc
 
 
 @njit(cache=True, nogil=True)
 def _nearest(x, y, tree, lo):
-    pos, head, nxt, ints, flt = tree[T_POS], tree[T_HEAD], tree[T_NXT], tree[T_INTS], tree[T_FLT]
-    hc = flt[F_CELL]
-    ncx = ints[I_NCX]
-    ncy = ints[I_NCY]
+    pos, head, nxt, st = tree.pos, tree.grid_head, tree.grid_next, tree.state[0]
+    hc = st.cell_m
+    ncx = st.ncx
+    ncy = st.ncy
     cx, cy = _cell_xy(x, y, lo, hc, ncx, ncy)
     best = -1
     best_d2 = np.inf
@@ -218,10 +274,10 @@ def _nearest(x, y, tree, lo):
 
 @njit(cache=True, nogil=True)
 def _near(x, y, rad, tree, lo, out):
-    pos, head, nxt, ints, flt = tree[T_POS], tree[T_HEAD], tree[T_NXT], tree[T_INTS], tree[T_FLT]
-    hc = flt[F_CELL]
-    ncx = ints[I_NCX]
-    ncy = ints[I_NCY]
+    pos, head, nxt, st = tree.pos, tree.grid_head, tree.grid_next, tree.state[0]
+    hc = st.cell_m
+    ncx = st.ncx
+    ncy = st.ncy
     cx0, cy0 = _cell_xy(x - rad, y - rad, lo, hc, ncx, ncy)
     cx1, cy1 = _cell_xy(x + rad, y + rad, lo, hc, ncx, ncy)
     r2 = rad * rad
@@ -269,10 +325,10 @@ def _motion(risk, prob, ax, ay, ta, bx, by, wait, leg_speed):
         return False, tb, np.inf
     if not motion_free(risk, ax, ay, bx, by, td, tb):
         return False, tb, np.inf
-    pen_w = prob[P_PEN_W]
-    cost = tb - ta + prob[P_LEN_W] * length / prob[P_SPEED]
+    pen_w = prob.penalty_weight
+    cost = tb - ta + prob.length_weight * length / prob.speed
     if pen_w > 0.0:
-        pen_s = prob[P_PEN_S]
+        pen_s = prob.penalty_scale_m
         if wait > 0.0:
             cost += motion_penalty(risk, ax, ay, ax, ay, ta, td, pen_w, pen_s)
         cost += motion_penalty(risk, ax, ay, bx, by, td, tb, pen_w, pen_s)
@@ -283,15 +339,15 @@ def _motion(risk, prob, ax, ay, ta, bx, by, wait, leg_speed):
 def _motion_lower_cost(prob, ax, ay, bx, by):
     """The cheapest an edge a -> b can cost: at cruise, no hover, no penalty (s)."""
     length = math.hypot(bx - ax, by - ay)
-    return (1.0 + prob[P_LEN_W]) * length / prob[P_SPEED]
+    return (1.0 + prob.length_weight) * length / prob.speed
 
 
 @njit(cache=True, nogil=True)
 def _first_free_option(risk, prob, ax, ay, ta, bx, by, n_options, tried):
     """The motion a -> b among the first ``n_options`` of ``OPTIONS`` that arrives first and is
     free: (index or -1, arrival, cost). ``tried`` is scratch (bool per option)."""
-    opts = prob[P_OPTIONS]
-    speed = prob[P_SPEED]
+    opts = prob.options
+    speed = prob.speed
     length = math.hypot(bx - ax, by - ay)
     tried[:n_options] = False
     for _ in range(n_options):
@@ -312,7 +368,7 @@ def _first_free_option(risk, prob, ax, ay, ta, bx, by, n_options, tried):
 
 @njit(cache=True, nogil=True)
 def _link(child, parent_id, tree):
-    parent, child_head, sib_next = tree[T_PARENT], tree[T_CHILD], tree[T_SIB]
+    parent, child_head, sib_next = tree.parent, tree.child_head, tree.sib_next
     parent[child] = parent_id
     sib_next[child] = child_head[parent_id]
     child_head[parent_id] = child
@@ -320,7 +376,7 @@ def _link(child, parent_id, tree):
 
 @njit(cache=True, nogil=True)
 def _unlink(child, tree):
-    parent, child_head, sib_next = tree[T_PARENT], tree[T_CHILD], tree[T_SIB]
+    parent, child_head, sib_next = tree.parent, tree.child_head, tree.sib_next
     p = parent[child]
     if child_head[p] == child:
         child_head[p] = sib_next[child]
@@ -334,16 +390,10 @@ def _unlink(child, tree):
 @njit(cache=True, nogil=True)
 def best_goal_cost(tree, goal, goal_radius):
     """(node, cost to the goal region) of the cheapest goal node, cut where its edge enters."""
-    pos, parent, cost, goals, ints = (
-        tree[T_POS],
-        tree[T_PARENT],
-        tree[T_COST],
-        tree[T_GOALS],
-        tree[T_INTS],
-    )
+    pos, parent, cost, goals = tree.pos, tree.parent, tree.cost, tree.goals
     best = -1
     best_c = np.inf
-    for k in range(ints[I_GOALS]):
+    for k in range(tree.state[0].goals):
         g = goals[k]
         p = parent[g]
         if p < 0:
@@ -363,14 +413,10 @@ def best_goal_cost(tree, goal, goal_radius):
 def _reparent(node, new_parent, new_cost, new_arrive, risk, prob, tree, work, recheck):
     """Move ``node`` under ``new_parent`` (edge at cruise, no hover); with ``recheck`` the
     subtree's edges are re-checked at their new times, each with its own hover and speed."""
-    pos, cost, arrive = tree[T_POS], tree[T_COST], tree[T_ARRIVE]
-    leg_speed, leg_wait, child_head, sib_next = (
-        tree[T_SPEED],
-        tree[T_WAIT],
-        tree[T_CHILD],
-        tree[T_SIB],
-    )
-    stack, buf_node, buf_cost, buf_time = work[W_STACK], work[W_NODE], work[W_COST], work[W_TIME]
+    pos, cost, arrive = tree.pos, tree.cost, tree.arrive
+    leg_speed, leg_wait = tree.leg_speed, tree.leg_wait
+    child_head, sib_next = tree.child_head, tree.sib_next
+    stack, buf_node, buf_cost, buf_time = work.stack, work.node, work.cost, work.time
     d_cost = new_cost - cost[node]
     d_time = new_arrive - arrive[node]
     buf_node[0] = node
@@ -404,7 +450,7 @@ def _reparent(node, new_parent, new_cost, new_arrive, risk, prob, tree, work, re
             c = sib_next[c]
     _unlink(node, tree)
     _link(node, new_parent, tree)
-    leg_speed[node] = prob[P_SPEED]
+    leg_speed[node] = prob.speed
     leg_wait[node] = 0.0
     for k in range(m):
         cost[buf_node[k]] = buf_cost[k]
@@ -414,8 +460,8 @@ def _reparent(node, new_parent, new_cost, new_arrive, risk, prob, tree, work, re
 
 @njit(cache=True, nogil=True)
 def _sample(prob, informed, c_best_len, out):
-    lo, hi, start, goal = prob[P_LO], prob[P_HI], prob[P_START], prob[P_GOAL]
-    goal_radius = prob[P_GOAL_R]
+    lo, hi, start, goal = prob.lo, prob.hi, prob.start, prob.goal
+    goal_radius = prob.goal_radius
     if c_best_len < np.inf and informed:
         # Informed sampling (Gammell et al. 2014): uniform in the ellipse of points y with
         # |s - y| + |y - g| <= c_best + goal_radius, the only ones that can improve the path.
@@ -438,7 +484,7 @@ def _sample(prob, informed, c_best_len, out):
                 out[0] = x
                 out[1] = y
                 return
-    if np.random.random() < prob[P_BIAS]:
+    if np.random.random() < prob.goal_bias:
         rr = goal_radius * math.sqrt(np.random.random())
         th = 2.0 * math.pi * np.random.random()
         out[0] = goal[0] + rr * math.cos(th)
@@ -452,11 +498,11 @@ def _sample(prob, informed, c_best_len, out):
 def _near_gamma(prob, informed, c_best_len):
     """gamma scaled to the measure of the set still sampled: the informed ellipse once a solution
     exists (as in Informed RRT*, Gammell et al. 2014), since mu(X_free) enters gamma as its root."""
-    gamma = prob[P_GAMMA]
+    gamma = prob.gamma
     if not informed or c_best_len == np.inf:
         return gamma
-    lo, hi, start, goal = prob[P_LO], prob[P_HI], prob[P_START], prob[P_GOAL]
-    c_max = c_best_len + prob[P_GOAL_R]
+    lo, hi, start, goal = prob.lo, prob.hi, prob.start, prob.goal
+    c_max = c_best_len + prob.goal_radius
     c_min = math.hypot(goal[0] - start[0], goal[1] - start[1])
     area_ell = 0.25 * math.pi * c_max * math.sqrt(max(c_max * c_max - c_min * c_min, 0.0))
     area_box = (hi[0] - lo[0]) * (hi[1] - lo[1])
@@ -468,35 +514,29 @@ def run_iterations(n_iter, stop_on_first, rrtstar, informed, prob, risk, tree, w
     """Grow the tree by up to ``n_iter`` iterations; return early on the first solution if asked.
 
     ``tree`` is updated in place, so successive calls continue the same search (the driver calls
-    this in chunks to honour its budget). The risk bundle's moving obstacles decide whether
-    times matter: with none, only the cruise motion is tried and rewires keep subtrees as they
-    are.
+    this in chunks to honour its budget). Whether the risk model's answers depend on time
+    (``time_varying``) decides what is tried: if not, only the cruise motion, and rewires keep
+    subtrees as they are.
     """
-    pos, cost, arrive = tree[T_POS], tree[T_COST], tree[T_ARRIVE]
-    leg_speed, leg_wait, child_head = tree[T_SPEED], tree[T_WAIT], tree[T_CHILD]
-    goals, head, nxt, ints, flt = (
-        tree[T_GOALS],
-        tree[T_HEAD],
-        tree[T_NXT],
-        tree[T_INTS],
-        tree[T_FLT],
-    )
-    near_buf, near_cost, tried = work[W_NEAR], work[W_NEAR_COST], work[W_TRIED]
-    lo, hi, goal, goal_radius = prob[P_LO], prob[P_HI], prob[P_GOAL], prob[P_GOAL_R]
-    eta, speed = prob[P_ETA], prob[P_SPEED]
+    pos, cost, arrive = tree.pos, tree.cost, tree.arrive
+    leg_speed, leg_wait, child_head = tree.leg_speed, tree.leg_wait, tree.child_head
+    goals, head, nxt, st = tree.goals, tree.grid_head, tree.grid_next, tree.state[0]
+    near_buf, near_cost, tried = work.near, work.near_cost, work.tried
+    lo, hi, goal, goal_radius = prob.lo, prob.hi, prob.goal, prob.goal_radius
+    eta, speed, options = prob.eta, prob.speed, prob.options
     # The informed ellipse bounds path length: cost >= (1 + len_w) length / speed.
-    to_len = speed / (1.0 + prob[P_LEN_W])
+    to_len = speed / (1.0 + prob.length_weight)
     sample = np.empty(2)
     cap = pos.shape[0]
-    recheck = risk[R_MV_CEN].shape[0] > 0
-    n_options = prob[P_OPTIONS].shape[0] if recheck else 1
-    had_solution = ints[I_GOALS] > 0
+    recheck = time_varying(risk)
+    n_options = options.shape[0] if recheck else 1
+    had_solution = st.goals > 0
     for _ in range(n_iter):
-        n = ints[I_NODES]
+        n = st.nodes
         if n >= cap:
             return
-        ints[I_ITERS] += 1
-        _sample(prob, informed, flt[F_BEST] * to_len, sample)
+        st.iters += 1
+        _sample(prob, informed, st.best_cost_s * to_len, sample)
         near_i = _nearest(sample[0], sample[1], tree, lo)
         dx = sample[0] - pos[near_i, 0]
         dy = sample[1] - pos[near_i, 1]
@@ -519,7 +559,7 @@ def run_iterations(n_iter, stop_on_first, rrtstar, informed, prob, risk, tree, w
         k_near = 0
         if rrtstar:
             rn = min(
-                _near_gamma(prob, informed, flt[F_BEST] * to_len)
+                _near_gamma(prob, informed, st.best_cost_s * to_len)
                 * math.sqrt(math.log(n + 1) / (n + 1)),
                 eta,
             )
@@ -546,22 +586,22 @@ def run_iterations(n_iter, stop_on_first, rrtstar, informed, prob, risk, tree, w
         pos[new, 1] = ny
         cost[new] = best_c
         arrive[new] = best_t
-        leg_speed[new] = speed * prob[P_OPTIONS][best_opt, 0]
-        leg_wait[new] = prob[P_OPTIONS][best_opt, 1]
+        leg_speed[new] = speed * options[best_opt, 0]
+        leg_wait[new] = options[best_opt, 1]
         child_head[new] = -1
         _link(new, best_p, tree)
-        ints[I_NODES] = n + 1
-        cx, cy = _cell_xy(nx, ny, lo, flt[F_CELL], ints[I_NCX], ints[I_NCY])
-        c = cy * ints[I_NCX] + cx
+        st.nodes = n + 1
+        cx, cy = _cell_xy(nx, ny, lo, st.cell_m, st.ncx, st.ncy)
+        c = cy * st.ncx + cx
         nxt[new] = head[c]
         head[c] = new
         changed = False
         if goal_entry(pos[best_p, 0], pos[best_p, 1], nx, ny, goal[0], goal[1], goal_radius) >= 0.0:
-            goals[ints[I_GOALS]] = new
-            ints[I_GOALS] += 1
+            goals[st.goals] = new
+            st.goals += 1
             changed = True
-            if ints[I_FIRST_ITER] < 0:
-                ints[I_FIRST_ITER] = ints[I_ITERS]
+            if st.first_iter < 0:
+                st.first_iter = st.iters
         if rrtstar:
             for k in range(k_near):
                 q = near_buf[k]
@@ -578,13 +618,13 @@ def run_iterations(n_iter, stop_on_first, rrtstar, informed, prob, risk, tree, w
                 if not free or c_via >= cost[q] - 1e-12:
                     continue
                 if _reparent(q, new, c_via, t_q, risk, prob, tree, work, recheck):
-                    ints[I_REWIRES] += 1
+                    st.rewires += 1
                     changed = True
-        if changed and ints[I_GOALS] > 0:
-            _, flt[F_BEST] = best_goal_cost(tree, goal, goal_radius)
-        if ints[I_NODES] >= 2 * ints[I_REBUILT]:
-            m = ints[I_NODES]
-            rn = min(prob[P_GAMMA] * math.sqrt(math.log(m) / m), eta)
+        if changed and st.goals > 0:
+            _, st.best_cost_s = best_goal_cost(tree, goal, goal_radius)
+        if st.nodes >= 2 * st.rebuilt:
+            m = st.nodes
+            rn = min(prob.gamma * math.sqrt(math.log(m) / m), eta)
             rebuild_grid(tree, lo, hi, rn)
-        if stop_on_first and not had_solution and ints[I_GOALS] > 0:
+        if stop_on_first and not had_solution and st.goals > 0:
             return

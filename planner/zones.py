@@ -21,16 +21,25 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 KINDS = ("exclusion", "inclusion")
 
-# The zone bundle (``zone_arrays``): polygon edges (E, 4) as ax, ay, bx, by; polygon vertices
-# (V, 2); each polygon's first vertex (P + 1, the last entry V); each polygon's kind (P; 0
-# exclusion, 1 inclusion); circles (C, 3) as x, y, r; each circle's kind (C); the margin (m).
-Z_EDGES, Z_VERTS, Z_START, Z_PKIND, Z_CIRCLES, Z_CKIND, Z_MARGIN = range(7)
+
+class ZoneBundle(NamedTuple):
+    """The zones as the compiled checks read them (``zone_arrays``; ENU m); kinds are indices
+    into ``KINDS`` (0 exclusion, 1 inclusion)."""
+
+    edges: np.ndarray  # (E, 4) polygon edges as ax, ay, bx, by
+    verts: np.ndarray  # (V, 2) polygon vertices
+    start: np.ndarray  # (P + 1,) each polygon's first vertex; the last entry is V
+    poly_kind: np.ndarray  # (P,)
+    circles: np.ndarray  # (C, 3) as x, y, r
+    circle_kind: np.ndarray  # (C,)
+    margin_m: float
 
 
 @dataclass(frozen=True)
@@ -80,8 +89,8 @@ def _self_intersecting(p: np.ndarray) -> bool:
     return False
 
 
-def zone_arrays(zones: Sequence[Zone], margin_m: float = 0.0) -> tuple:
-    """The zone bundle (``Z_*`` order) the compiled checks read."""
+def zone_arrays(zones: Sequence[Zone], margin_m: float = 0.0) -> ZoneBundle:
+    """The zone bundle the compiled checks read."""
     polys = [z for z in zones if z.polygon is not None]
     circles = [z for z in zones if z.center is not None]
     verts = np.concatenate([z.polygon for z in polys]) if polys else np.zeros((0, 2))
@@ -91,14 +100,14 @@ def zone_arrays(zones: Sequence[Zone], margin_m: float = 0.0) -> tuple:
     for k, z in enumerate(polys):
         p = z.polygon
         edges[start[k] : start[k + 1]] = np.column_stack([p, np.roll(p, -1, axis=0)])
-    return (
-        np.ascontiguousarray(edges),
-        np.ascontiguousarray(verts),
-        start,
-        np.array([KINDS.index(z.kind) for z in polys], np.int64),
-        np.array([[*z.center, z.radius_m] for z in circles]).reshape(-1, 3),
-        np.array([KINDS.index(z.kind) for z in circles], np.int64),
-        float(margin_m),
+    return ZoneBundle(
+        edges=np.ascontiguousarray(edges),
+        verts=np.ascontiguousarray(verts),
+        start=start,
+        poly_kind=np.array([KINDS.index(z.kind) for z in polys], np.int64),
+        circles=np.array([[*z.center, z.radius_m] for z in circles]).reshape(-1, 3),
+        circle_kind=np.array([KINDS.index(z.kind) for z in circles], np.int64),
+        margin_m=float(margin_m),
     )
 
 
@@ -151,15 +160,15 @@ def _inside(verts: np.ndarray, lo: int, hi: int, x: float, y: float) -> bool:
 def zones_point_ok(zones, x: float, y: float) -> bool:
     """(x, y) is outside every exclusion zone and inside every inclusion zone, farther than
     the margin from each boundary."""
-    verts, start, pkind = zones[Z_VERTS], zones[Z_START], zones[Z_PKIND]
-    edges, margin = zones[Z_EDGES], zones[Z_MARGIN]
+    verts, start, pkind = zones.verts, zones.start, zones.poly_kind
+    edges, margin = zones.edges, zones.margin_m
     for k in range(pkind.shape[0]):
         if _inside(verts, start[k], start[k + 1], x, y) != (pkind[k] == 1):
             return False
         for e in range(start[k], start[k + 1]):
             if _seg_point_dist(edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3], x, y) <= margin:
                 return False
-    circles, ckind = zones[Z_CIRCLES], zones[Z_CKIND]
+    circles, ckind = zones.circles, zones.circle_kind
     for c in range(ckind.shape[0]):
         d = math.hypot(x - circles[c, 0], y - circles[c, 1])
         if ckind[c] == 0 and d <= circles[c, 2] + margin:
@@ -174,16 +183,16 @@ def zones_segment_ok(zones, ax: float, ay: float, bx: float, by: float) -> bool:
     """The segment a -> b keeps to every zone with its margin (module docstring)."""
     # Every edge farther than the margin (this covers both endpoints' distances too): the
     # segment crosses no boundary, so b's side of each polygon is the whole segment's.
-    edges, margin = zones[Z_EDGES], zones[Z_MARGIN]
+    edges, margin = zones.edges, zones.margin_m
     for e in range(edges.shape[0]):
         d = _seg_seg_dist(ax, ay, bx, by, edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3])
         if d <= margin:
             return False
-    verts, start, pkind = zones[Z_VERTS], zones[Z_START], zones[Z_PKIND]
+    verts, start, pkind = zones.verts, zones.start, zones.poly_kind
     for k in range(pkind.shape[0]):
         if _inside(verts, start[k], start[k + 1], bx, by) != (pkind[k] == 1):
             return False
-    circles, ckind = zones[Z_CIRCLES], zones[Z_CKIND]
+    circles, ckind = zones.circles, zones.circle_kind
     for c in range(ckind.shape[0]):
         cx, cy, r = circles[c, 0], circles[c, 1], circles[c, 2]
         if ckind[c] == 0 and _seg_point_dist(ax, ay, bx, by, cx, cy) <= r + margin:
@@ -206,7 +215,7 @@ def zone_violation(zones: Sequence[Zone], margin_m: float, point: np.ndarray) ->
     return None
 
 
-def path_in_zones(zones: tuple, points: np.ndarray) -> int:
+def path_in_zones(zones: ZoneBundle, points: np.ndarray) -> int:
     """-1 when every leg of the path keeps to the zones, else the first leg that does not."""
     p = np.asarray(points, float)
     for i in range(len(p) - 1):
@@ -215,5 +224,5 @@ def path_in_zones(zones: tuple, points: np.ndarray) -> int:
     return -1
 
 
-def point_in_zones(zones: tuple, point: np.ndarray) -> bool:
+def point_in_zones(zones: ZoneBundle, point: np.ndarray) -> bool:
     return bool(zones_point_ok(zones, float(point[0]), float(point[1])))
