@@ -28,11 +28,13 @@ This is the discrete-time constraint of Eq. 5 made continuous at the cost of a s
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
+from planner.boxed import Boxed, boxed
 from planner.geometry import point_ellipse_distance, segment_hits
 from planner.obstacles import Obstacle
 from planner.scenario import Scenario
@@ -214,9 +216,18 @@ def time_varying(risk: RiskBundle) -> bool:
 
 
 @njit(cache=True, nogil=True)
-def first_blocked_leg(risk: RiskBundle, points: np.ndarray, times_s: np.ndarray) -> int:
+def _boxed_motion_free(
+    boxed_risk: Boxed, ax: float, ay: float, bx: float, by: float, ta: float, tb: float
+) -> bool:
+    """``motion_free`` called from Python, on the boxed bundle (``planner.boxed``)."""
+    return motion_free(boxed_risk.value, ax, ay, bx, by, ta, tb)
+
+
+@njit(cache=True, nogil=True)
+def _first_blocked_leg(boxed_risk: Boxed, points: np.ndarray, times_s: np.ndarray) -> int:
     """The first leg i (points[i] at times_s[i] -> points[i + 1]) that ``motion_free`` refuses,
-    or -1. Compiled so that a path costs one call from Python, not one per leg."""
+    or -1: one call from Python per path, not one per leg."""
+    risk = boxed_risk.value
     for i in range(points.shape[0] - 1):
         if not motion_free(
             risk, points[i, 0], points[i, 1], points[i + 1, 0], points[i + 1, 1], times_s[i],
@@ -246,6 +257,11 @@ class RiskChecker:
 
     bundle: RiskBundle
     horizon_s: float
+
+    @cached_property
+    def _boxed(self) -> Boxed:
+        """The bundle as Python hands it to the checks (``planner.boxed``)."""
+        return boxed(self.bundle)
 
     @classmethod
     def build(
@@ -304,23 +320,14 @@ class RiskChecker:
     def edge_free(self, a: np.ndarray, b: np.ndarray, ta: float, tb: float) -> bool:
         """The straight motion a (at ta s) -> b (at tb s) is clear of every grown risk domain
         and keeps to the zones (``motion_free``)."""
-        return bool(
-            motion_free(
-                self.bundle,
-                float(a[0]),
-                float(a[1]),
-                float(b[0]),
-                float(b[1]),
-                float(ta),
-                float(tb),
-            )  # fmt: skip
-        )
+        ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
+        return bool(_boxed_motion_free(self._boxed, ax, ay, bx, by, float(ta), float(tb)))
 
     def path_free(self, points: np.ndarray, times_s: np.ndarray) -> tuple[bool, int]:
         """(True, -1) when every leg is free at the times it is flown, else (False, leg index)."""
         leg = int(
-            first_blocked_leg(
-                self.bundle,
+            _first_blocked_leg(
+                self._boxed,
                 np.ascontiguousarray(points, dtype=float),
                 np.ascontiguousarray(times_s, dtype=float),
             )

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planner import tree as T
+from planner.boxed import boxed
 from planner.risk import RiskChecker
 from planner.scenario import Scenario
 from planner.timing import path_length, path_times, position_at
@@ -194,19 +195,19 @@ class _Search:
         )  # fmt: skip
         self.tree = T.tree_bundle(scenario.start, cap)
         self.work = T.work_bundle(cap)
+        self.bundles = boxed(T.Bundles(self.prob, checker.bundle, self.tree, self.work))
+        # Views of the tree's counters (one STATE record): they follow the kernels' writes.
+        state = self.tree.state
+        self._iters, self._nodes, self._goals = state["iters"], state["nodes"], state["goals"]
+        self._best, self._first_iter = state["best_cost_s"], state["first_iter"]
         T.rebuild_grid(self.tree, self.prob.lo, self.prob.hi, self.eta)
         if (
             T.goal_entry(*scenario.start, *scenario.start, *scenario.goal, scenario.goal_radius)
             >= 0
         ):
             self.tree.goals[0] = 0
-            self.state["goals"] = 1
-            self.state["best_cost_s"] = 0.0
-
-    @property
-    def state(self) -> np.void:
-        """The tree's counters (``planner.tree.STATE``), a view: writes reach the tree."""
-        return self.tree.state[0]
+            self._goals[0] = 1
+            self._best[0] = 0.0
 
     @property
     def capacity(self) -> int:
@@ -224,25 +225,28 @@ class _Search:
             cfg.explore_first and self.best_cost_s == np.inf
         )
         informed = cfg.informed and cfg.algorithm == "rrtstar"
-        T.run_iterations(n_iter, stop_on_first, rewire, informed, self.prob,
-                         self.checker.bundle, self.tree, self.work)  # fmt: skip
+        T.advance(self.bundles, n_iter, stop_on_first, rewire, informed)
 
     @property
     def iterations(self) -> int:
-        return int(self.state["iters"])
+        return int(self._iters[0])
 
     @property
     def nodes(self) -> int:
-        return int(self.state["nodes"])
+        return int(self._nodes[0])
 
     @property
     def best_cost_s(self) -> float:
-        return float(self.state["best_cost_s"])
+        return float(self._best[0])
+
+    @property
+    def first_solution_iter(self) -> int:
+        return int(self._first_iter[0])
 
     def extract(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Best timed path: root .. parent of the best goal node (a hover where an edge waits),
         then its entry point into the goal region."""
-        if self.state["goals"] == 0:
+        if self._goals[0] == 0:
             return None
         sc = self.scenario
         g, _ = T.best_goal_cost(self.tree, sc.goal, sc.goal_radius)
@@ -612,7 +616,7 @@ def _finish(
         nodes=search.nodes,
         time_s=elapsed,
         first_solution_s=alt.first_s,
-        first_solution_iter=int(search.state["first_iter"]) if alt.first_s is not None else None,
+        first_solution_iter=search.first_solution_iter if alt.first_s is not None else None,
         alpha=scenario.alphas.tolist(),
         delta=scenario.risk_bound,
         tree=tree,

@@ -44,7 +44,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from planner.risk import motion_free, motion_penalty, time_varying
+from planner.risk import RiskBundle, motion_free, motion_penalty, time_varying
 
 MAX_CELLS = 1 << 18
 
@@ -129,6 +129,16 @@ class Work(NamedTuple):
     cost: np.ndarray  # their new costs
     time: np.ndarray  # and arrival times
     tried: np.ndarray  # (K,) motions already tried
+
+
+class Bundles(NamedTuple):
+    """Everything one search runs on, handed from Python ``boxed`` (``planner.boxed``) to
+    ``advance``."""
+
+    prob: Problem
+    risk: RiskBundle
+    tree: TreeArrays
+    work: Work
 
 
 def problem_bundle(
@@ -507,6 +517,13 @@ def _near_gamma(prob, informed, c_best_len):
     area_ell = 0.25 * math.pi * c_max * math.sqrt(max(c_max * c_max - c_min * c_min, 0.0))
     area_box = (hi[0] - lo[0]) * (hi[1] - lo[1])
     return gamma * math.sqrt(min(area_ell, area_box) / area_box)
+
+
+@njit(cache=True, nogil=True)
+def advance(search, n_iter, stop_on_first, rrtstar, informed):
+    """``run_iterations`` on a boxed ``Bundles`` (``search``): the driver's call per chunk."""
+    b = search.value
+    run_iterations(n_iter, stop_on_first, rrtstar, informed, b.prob, b.risk, b.tree, b.work)
 
 
 @njit(cache=True, nogil=True)

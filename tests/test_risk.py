@@ -55,7 +55,8 @@ def _reads_inside(module: Path, name: str) -> list[str]:
 
 
 def test_the_search_asks_the_risk_model_only_through_its_interface():
-    # OMPL's habit: the searches hold the risk bundle and hand it back unopened.
+    # OMPL's habit: the searches hold the risk bundle (its type named for the search's own
+    # bundle) and hand it back unopened.
     tree = ast.parse((PLANNER / "tree.py").read_text())
     imported = {
         alias.name
@@ -63,6 +64,6 @@ def test_the_search_asks_the_risk_model_only_through_its_interface():
         if isinstance(node, ast.ImportFrom) and node.module == "planner.risk"
         for alias in node.names
     }
-    assert imported == {"motion_free", "motion_penalty", "time_varying"}
+    assert imported == {"RiskBundle", "motion_free", "motion_penalty", "time_varying"}
     assert _reads_inside(PLANNER / "tree.py", "risk") == []
     assert _reads_inside(PLANNER / "rrt.py", "risk") == []

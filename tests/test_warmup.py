@@ -16,7 +16,7 @@ from companion.airspace import Airspace
 from companion.config import PlanningConfig
 from companion.guidance.route_planning import check_route, plan_route
 from companion.traffic import tracking
-from planner import geometry, optimum, risk, tree, zones
+from planner import boxed, geometry, optimum, risk, tree, zones
 from planner.obstacles import ConstantVelocityObstacle
 from planner.warmup import warm_up
 from planner.zones import Zone
@@ -24,7 +24,7 @@ from planner.zones import Zone
 
 def _signatures() -> dict[str, int]:
     out = {}
-    for module in (tree, risk, geometry, optimum, zones, tracking):
+    for module in (tree, risk, boxed, geometry, optimum, zones, tracking):
         for name in dir(module):
             f = getattr(module, name)
             if isinstance(f, numba.core.registry.CPUDispatcher):
