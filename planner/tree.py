@@ -27,7 +27,8 @@ times it would be flown.
 model's ``RiskBundle``. The search's other arguments travel as named bundles too: ``prob``
 (``Problem``: bounds, start, goal, steering, speeds), ``tree`` (``TreeArrays``: the tree,
 updated in place, with its counters in ``state``, one ``STATE`` record) and ``work``
-(``Work``: scratch buffers).
+(``Work``: scratch buffers); the driver hands all four over as one boxed ``Bundles``
+(``advance``).
 
 Everything here is compiled with numba: a pure-numpy RRT* managed about 3 000 iterations per
 second on this machine, well below the 30 000 target, because each iteration does dozens of tiny
@@ -531,7 +532,7 @@ def run_iterations(n_iter, stop_on_first, rrtstar, informed, prob, risk, tree, w
     """Grow the tree by up to ``n_iter`` iterations; return early on the first solution if asked.
 
     ``tree`` is updated in place, so successive calls continue the same search (the driver calls
-    this in chunks to honour its budget). Whether the risk model's answers depend on time
+    this in chunks to honour its budget, through ``advance``). Whether the risk model's answers depend on time
     (``time_varying``) decides what is tried: if not, only the cruise motion, and rewires keep
     subtrees as they are.
     """
