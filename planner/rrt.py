@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planner import tree as T
+from planner.boxed import boxed
 from planner.risk import RiskChecker
 from planner.scenario import Scenario
 from planner.timing import path_length, path_times, position_at
@@ -194,22 +195,23 @@ class _Search:
         )  # fmt: skip
         self.tree = T.tree_bundle(scenario.start, cap)
         self.work = T.work_bundle(cap)
-        T.rebuild_grid(self.tree, self.prob[T.P_LO], self.prob[T.P_HI], self.eta)
+        self.bundles = boxed(T.Bundles(self.prob, checker.bundle, self.tree, self.work))
+        # Views of the tree's counters (one STATE record): they follow the kernels' writes.
+        state = self.tree.state
+        self._iters, self._nodes, self._goals = state["iters"], state["nodes"], state["goals"]
+        self._best, self._first_iter = state["best_cost_s"], state["first_iter"]
+        T.rebuild_grid(self.tree, self.prob.lo, self.prob.hi, self.eta)
         if (
             T.goal_entry(*scenario.start, *scenario.start, *scenario.goal, scenario.goal_radius)
             >= 0
         ):
-            self.tree[T.T_GOALS][0] = 0
-            self.ints[T.I_GOALS] = 1
-            self.tree[T.T_FLT][T.F_BEST] = 0.0
-
-    @property
-    def ints(self) -> np.ndarray:
-        return self.tree[T.T_INTS]
+            self.tree.goals[0] = 0
+            self._goals[0] = 1
+            self._best[0] = 0.0
 
     @property
     def capacity(self) -> int:
-        return self.tree[T.T_POS].shape[0]
+        return self.tree.pos.shape[0]
 
     def run(self, n_iter: int, stop_on_first: bool) -> None:
         cfg = self.cfg
@@ -223,32 +225,35 @@ class _Search:
             cfg.explore_first and self.best_cost_s == np.inf
         )
         informed = cfg.informed and cfg.algorithm == "rrtstar"
-        T.run_iterations(n_iter, stop_on_first, rewire, informed, self.prob,
-                         self.checker.arrays(), self.tree, self.work)  # fmt: skip
+        T.advance(self.bundles, n_iter, stop_on_first, rewire, informed)
 
     @property
     def iterations(self) -> int:
-        return int(self.ints[T.I_ITERS])
+        return int(self._iters[0])
 
     @property
     def nodes(self) -> int:
-        return int(self.ints[T.I_NODES])
+        return int(self._nodes[0])
 
     @property
     def best_cost_s(self) -> float:
-        return float(self.tree[T.T_FLT][T.F_BEST])
+        return float(self._best[0])
+
+    @property
+    def first_solution_iter(self) -> int:
+        return int(self._first_iter[0])
 
     def extract(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Best timed path: root .. parent of the best goal node (a hover where an edge waits),
         then its entry point into the goal region."""
-        if self.ints[T.I_GOALS] == 0:
+        if self._goals[0] == 0:
             return None
         sc = self.scenario
         g, _ = T.best_goal_cost(self.tree, sc.goal, sc.goal_radius)
         if g < 0:
             return None
-        pos, parent = self.tree[T.T_POS], self.tree[T.T_PARENT]
-        arrive, wait = self.tree[T.T_ARRIVE], self.tree[T.T_WAIT]
+        pos, parent = self.tree.pos, self.tree.parent
+        arrive, wait = self.tree.arrive, self.tree.leg_wait
         chain = [g]
         while parent[chain[-1]] >= 0:
             chain.append(int(parent[chain[-1]]))
@@ -604,16 +609,14 @@ def _finish(
     search, scenario, checker = alt.search, alt.scenario, alt.checker
     n = search.nodes
     tree = Tree(
-        search.tree[T.T_POS][:n].copy(),
-        search.tree[T.T_PARENT][:n].copy(),
-        search.tree[T.T_COST][:n].copy(),
+        search.tree.pos[:n].copy(), search.tree.parent[:n].copy(), search.tree.cost[:n].copy()
     )
     common = dict(
         iterations=search.iterations,
         nodes=search.nodes,
         time_s=elapsed,
         first_solution_s=alt.first_s,
-        first_solution_iter=int(search.ints[T.I_FIRST_ITER]) if alt.first_s is not None else None,
+        first_solution_iter=search.first_solution_iter if alt.first_s is not None else None,
         alpha=scenario.alphas.tolist(),
         delta=scenario.risk_bound,
         tree=tree,

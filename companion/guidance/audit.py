@@ -56,7 +56,7 @@ from companion.mavlink.mission_items import (
     Mission,
     MissionItem,
 )
-from planner.chance import allocate_risk, risk_threshold
+from planner.chance import allocate_risk, risk_model_named
 from planner.geometry import point_ellipse_distance
 from planner.obstacles import Obstacle
 from planner.risk import RiskChecker
@@ -370,11 +370,11 @@ def audit_upload(event: dict, line: int | None = None) -> UploadAudit:
 
 def thresholds(obstacles: tuple[Obstacle, ...], delta: float, model: str) -> np.ndarray:
     """k_i of each obstacle's risk domain: alpha_i = Delta / B (Eq. 10, as the check shares
-    it), k_i = ``risk_threshold(alpha_i, model)``; both from ``planner.chance``."""
+    it), k_i = the named risk model's ``threshold(alpha_i)``; both from ``planner.chance``."""
     if not obstacles:
         return np.zeros(0)
     alphas = allocate_risk(delta, [None] * len(obstacles))
-    return np.atleast_1d(risk_threshold(alphas, model))
+    return np.atleast_1d(risk_model_named(model).threshold(alphas))
 
 
 def uploaded_route(u: _Upload) -> tuple[np.ndarray, np.ndarray, list[Finding]]:
