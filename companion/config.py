@@ -303,6 +303,17 @@ class Manoeuvre:
 
     def cross_field_errors(self) -> Iterator[tuple[str, str]]:
         """(key, what is wrong) for each broken rule of the speed-dependent allowance."""
+        if self.hover_sigma_mps is not None:
+            if self.hover_sigma_mps > self.sigma_mps:
+                at_most = (
+                    f"at most sigma_mps ({self.sigma_mps}); equal turns the speed dependence off"
+                )
+                yield "hover_sigma_mps", f"({self.hover_sigma_mps}) must be {at_most}"
+            if not self.full_speed_mps > 0.0:
+                yield (
+                    "full_speed_mps",
+                    f"must be > 0 with hover_sigma_mps, got {self.full_speed_mps}",
+                )
         if self.steady_sigma_mps is not None and not (
             (self.hover_sigma_mps or 0.0) <= self.steady_sigma_mps <= self.sigma_mps
         ):
@@ -310,13 +321,6 @@ class Manoeuvre:
                 "steady_sigma_mps",
                 (f"({self.steady_sigma_mps}) must lie between hover_sigma_mps and sigma_mps"),
             )
-        if self.hover_sigma_mps is None:
-            return
-        if self.hover_sigma_mps > self.sigma_mps:
-            at_most = f"at most sigma_mps ({self.sigma_mps}); equal turns the speed dependence off"
-            yield "hover_sigma_mps", f"({self.hover_sigma_mps}) must be {at_most}"
-        if not self.full_speed_mps > 0.0:
-            yield "full_speed_mps", f"must be > 0 with hover_sigma_mps, got {self.full_speed_mps}"
 
 
 def _default_manoeuvres() -> dict[str, Manoeuvre]:

@@ -532,8 +532,9 @@ def run_iterations(n_iter, stop_on_first, rrtstar, informed, prob, risk, tree, w
     """Grow the tree by up to ``n_iter`` iterations; return early on the first solution if asked.
 
     ``tree`` is updated in place, so successive calls continue the same search (the driver calls
-    this in chunks to honour its budget, through ``advance``). Whether the risk model's answers depend on time
-    (``time_varying``) decides what is tried: if not, only the cruise motion, and rewires keep
+    this in chunks to honour its budget, through ``advance``). Whether the risk model's answers
+    depend on time (``time_varying``) decides what is tried: if not, only the cruise motion, and
+    rewires keep
     subtrees as they are.
     """
     pos, cost, arrive = tree.pos, tree.cost, tree.arrive

@@ -8,9 +8,10 @@ model NIS is chi-square with 2 degrees of freedom: mean 2, 1 % beyond 9.21.
 
 Horizons: "next" (the next report, 1-10 s on), ``h`` seconds (the report nearest to t + h,
 within half the recording's median report interval, or 0.6 s), and "tc": the committed horizon
-(15 s) after the next report, how far a route checked just before that report is predicted. The predictions are the
-planner's: the confirmed track's obstacle from ``TrackManager.obstacles`` (the white-noise q
-of predictions plus the manoeuvre model), uncapped. A recording is cut at gaps longer than the
+(15 s) after the next report, how far a route checked just before that report is predicted.
+The predictions are the planner's: the confirmed track's obstacle from
+``TrackManager.obstacles`` (the white-noise q of predictions plus the manoeuvre model),
+uncapped. A recording is cut at gaps longer than the
 tracker's ``delete_after_s`` (the track would have been deleted), and each piece gets a fresh
 tracker and an ENU frame at its first report.
 """
