@@ -386,7 +386,7 @@ class TrackingConfig:
     delete_after_s: float = setting(20.0, gt=0)
     """A track with no update for this long (vehicle seconds) is deleted, or for
     ``coast_intervals`` of its report intervals when that is longer."""
-    coast_intervals: float = setting(4.0, ge=0)
+    coast_intervals: float = setting(4.0, ge=0, unit="report intervals")
     """A confirmed track coasts (its prediction spreading) this many of its own report
     intervals (EWMA of the gaps) before it is deleted, at least ``delete_after_s``: a 0.1 Hz
     feed's aircraft for 40 s."""
