@@ -37,6 +37,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import norm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # tests/ is not installed
 
@@ -200,6 +201,39 @@ def held_out_cells(folds) -> list[str]:
     return out
 
 
+def widths(cfg: TrackingConfig, horizon_s: float = 15.0, alpha: float = 0.025,
+           radius_m: float = 50.0) -> None:  # fmt: skip
+    """The shipped models' risk domains at ``horizon_s`` for a slow (5 m/s) and a fast (60 m/s)
+    track of each kind, steady and not: the position std the manoeuvre model adds (m) and the
+    half-plane domain's width across (2 (Phi^-1(1 - alpha) sigma + r), m: one intruder at the
+    planned level Delta / 2, the protected radius r)."""
+    z = float(norm.isf(alpha))
+    print(f"\n15 s domains (half-plane, alpha {alpha:g}, r {radius_m:g} m): sigma m / width m")
+    for key in sorted(cfg.manoeuvre, key=str):
+        m = cfg.manoeuvre[key]
+        q = cfg.predict_accel_psd_by_emitter.get(key, cfg.predict_accel_psd_m2ps3) or 0.0
+        cells = []
+        for speed in (5.0, 60.0):
+            if m.max_speed_mps is not None and speed > m.max_speed_mps:
+                m = cfg.manoeuvre["default"]  # the observed speed wins (Track.effective_manoeuvre)
+            for steady in (True, False):
+                if not steady and m.steady_sigma_mps is None:
+                    continue
+                smp = Samples(np.array([horizon_s]), np.zeros((1, 2)), np.zeros((1, 2, 2)),
+                              np.zeros((1, 2, 2)), np.array([speed]),
+                              np.array([0.0 if steady else np.inf]), np.zeros(1, bool))  # fmt: skip
+                a = smp.allowance(m.sigma_mps, m.hover_sigma_mps, m.full_speed_mps,
+                                  m.steady_sigma_mps, m.steady_accel_mps2)[0]  # fmt: skip
+                qv = q if m.hover_sigma_mps is None else q * min(speed / m.full_speed_mps, 1.0)
+                sd = float(np.sqrt(qv * horizon_s**3 / 3
+                                   + a**2 * manoeuvre_variance(np.array([horizon_s]), 1.0,
+                                                               m.tau_s)[0]))  # fmt: skip
+                label = f"{speed:g} m/s" + ("" if m.steady_sigma_mps is None else
+                                             (" steady" if steady else " turning"))  # fmt: skip
+                cells.append(f"{label}: {sd:.0f} / {2 * (z * sd + radius_m):.0f}")
+        print(f"  {key:>8}: " + ", ".join(cells))
+
+
 def line(kind: str, label: str, cols: list[str]) -> str:
     return "  ".join([f"{kind:<12} {label:<40}", *cols])
 
@@ -244,6 +278,7 @@ def main() -> None:
                 print(f"{'':<12}   without {name}: {describe(model)}")
         n = sum(len(r) for r in recs)
         print(f"{'':<12} ({len(recs)} recordings, {n} reports)")
+    widths(defaults)
 
 
 if __name__ == "__main__":

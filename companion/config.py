@@ -334,11 +334,11 @@ def _default_manoeuvres() -> dict[str, Manoeuvre]:
     # none) is fitted on every recording reported without a category. 14 and "mavlink" are
     # calibrated on the simulated intruders only.
     return {
-        "default": Manoeuvre(20.0, 15.0),
-        "7": Manoeuvre(15.0, 30.0, 4.0, 30.0, steady_sigma_mps=10.0),  # air ambulances
+        "default": Manoeuvre(40.0, 5.0, 4.0, 30.0),  # every recording, no category
+        "7": Manoeuvre(25.0, 30.0, 4.0, 90.0, steady_sigma_mps=15.0),  # air ambulances
         "9": Manoeuvre(25.0, 10.0, 4.0, 30.0),  # gliders, circling in thermals
-        "1": Manoeuvre(50.0, 20.0, 4.0, 90.0, steady_sigma_mps=25.0),  # survey, calibration
-        "3": Manoeuvre(35.0, 5.0, 4.0, 120.0),  # airliners (noisy positions)
+        "1": Manoeuvre(60.0, 10.0, 4.0, 90.0, steady_sigma_mps=25.0),  # survey, calibration
+        "3": Manoeuvre(30.0, 5.0, 4.0, 30.0),  # airliners (noisy positions)
         "14": Manoeuvre(3.0, 10.0, max_speed_mps=40.0),  # UAV
         "mavlink": Manoeuvre(2.0, 10.0),
     }
@@ -351,7 +351,7 @@ def _calibrated_filter_q() -> dict[str, float]:
 
 
 def _calibrated_prediction_q() -> dict[str, float]:
-    return {"default": 1.0, "1": 0.0, "3": 0.0, "7": 0.0, "9": 0.0}
+    return {"default": 2.0, "1": 2.0, "3": 0.0, "7": 2.0, "9": 0.0}
 
 
 @dataclass

@@ -79,6 +79,8 @@ class Samples:
         sigma = self.allowance(sigma_mps, hover_sigma_mps, full_speed_mps, steady_sigma_mps,
                                steady_accel_mps2)  # fmt: skip
         unit = manoeuvre_variance(self.dt, 1.0, tau_s)  # zeros for tau_s = 0
+        if hover_sigma_mps is not None:  # the white q scales with speed too (Track.predict_psd)
+            accel_psd = accel_psd * np.minimum(self.speed / full_speed_mps, 1.0)
         extra = accel_psd * self.dt**3 / 3.0 + sigma**2 * unit
         cov = self.base + self.r + extra[:, None, None] * np.eye(2)
         return np.einsum("ni,ni->n", self.err, np.linalg.solve(cov, self.err[..., None])[..., 0])
@@ -276,6 +278,13 @@ def _replay_segment(
             i = int(back[np.argmin(np.abs(t[back] - (t[j] - 10.0)))])
             accel = float(np.hypot(*(obs.state[2:] - predictions[i].state[2:]))) / (t[j] - t[i])
         targets = [("next", j + 1)] if j + 1 < len(seg) else []
+        if j + 1 < len(seg):
+            # The committed horizon after the next report: how far ahead a route checked just
+            # before that report is predicted (a 0.1 Hz feed's are 10 s old, plus T_c).
+            h = t[j + 1] - t[j] + COMMITTED_S
+            k = int(np.argmin(np.abs(t - (t[j] + h))))
+            if k > j and abs(t[k] - t[j] - h) <= tol:
+                targets.append(("tc", k))
         for h in horizons_s:
             k = int(np.argmin(np.abs(t - (t[j] + h))))
             if k > j and abs(t[k] - t[j] - h) <= tol:

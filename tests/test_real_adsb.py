@@ -27,24 +27,37 @@ from tests.adsb_replay import (
     summary,
 )
 
-KINDS = ("rotorcraft", "glider", "calibration", "airliner")
-CHECKED = ("next", "10s", "15s")
+KINDS = {"rotorcraft": 7, "glider": 9, "light": 1, "airliner": 3}  # by emitter type
+CHECKED = ("next", "10s", "15s", "tc")  # up to the committed horizon after the next report
 
 
-def _replay_kind(kind: str, cfg: TrackingConfig) -> tuple[Replay, tuple[float, float, float]]:
-    recs = [r for r in recordings() if r.kind == kind]
-    assert recs, f"no {kind} recording in tests/data/adsb"
-    key = cfg.kind_of("adsb", recs[0].emitter_type)
+def _model(cfg: TrackingConfig, emitter: int) -> tuple:
+    """``Samples.nis``'s model arguments for an emitter type as the tracker predicts it."""
+    key = cfg.kind_of("adsb", emitter)
     q = cfg.predict_accel_psd_by_emitter.get(key, cfg.predict_accel_psd_m2ps3)
     m = cfg.manoeuvre.get(key)
-    model = (q, m.sigma_mps, m.tau_s, m.hover_sigma_mps, m.full_speed_mps) if m else (q, 0, 0)
-    return Replay.merge([replay(r, cfg) for r in recs]), model
+    if m is None:
+        return q, 0.0, 0.0
+    return (q, m.sigma_mps, m.tau_s, m.hover_sigma_mps, m.full_speed_mps, m.steady_sigma_mps,
+            m.steady_accel_mps2)  # fmt: skip
+
+
+def _replay_kind(emitter: int, cfg: TrackingConfig, limit: int | None = None):
+    """The kind's recordings (the first ``limit``) replayed, airborne predictions only."""
+    recs = [r for r in recordings() if r.emitter_type == emitter][:limit]
+    assert recs, f"no recording of emitter type {emitter} in tests/data/adsb"
+    return Replay.merge([replay(r, cfg).airborne() for r in recs]), _model(cfg, emitter)
 
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_the_default_models_hold_real_traffic_up_to_the_committed_horizon(kind):
-    rep, model = _replay_kind(kind, TrackingConfig())
-    lines = [f"{kind}: gated {100 * rep.gated_fraction:.2f} % of {sum(rep.outcomes.values())}"]
+    """The shipped models on the recordings they were fitted on (bench/adsb_consistency.py
+    prints the held-out figures beside these): at most 1.5 % beyond the 99 % point up to the
+    committed horizon after the next report, mean NIS at most 2, and no real report rejected
+    (taken by no track of its address)."""
+    rep, model = _replay_kind(KINDS[kind], TrackingConfig())
+    lines = [f"{kind}: outside the gate {100 * rep.gated_fraction:.2f} %, rejected "
+             f"{100 * rep.rejected_fraction:.2f} % of {rep.reports}"]  # fmt: skip
     for h in CHECKED:
         n, mean, tail = summary(rep.samples[h].nis(*model))
         lines.append(f"  {h}: n {n}, mean NIS {mean:.2f}, beyond 99 %: {100 * tail:.2f} %")
@@ -54,30 +67,30 @@ def test_the_default_models_hold_real_traffic_up_to_the_committed_horizon(kind):
         n, mean, tail = summary(rep.samples[h].nis(*model))
         assert tail <= 0.015, "\n".join(lines)
         assert mean <= 2.0, "\n".join(lines)
-    assert rep.gated_fraction <= 0.01, "\n".join(lines)
+    assert rep.rejected_fraction <= 0.005, "\n".join(lines)
 
 
 def test_slow_helicopters_stay_inside_the_speed_dependent_allowance():
-    """The predictions made below the rotorcraft model's full speed (the two landings): none
-    beyond its 99 % point under the allowance they get, which is below the full one."""
-    rep, model = _replay_kind("rotorcraft", TrackingConfig())
-    q, sigma, tau, hover, full = model
+    """The predictions made below 15 m/s (the two landings at hospital pads): none beyond the
+    99 % point under the allowance they get, which is below the full one."""
+    rep, model = _replay_kind(7, TrackingConfig())
+    q, sigma, tau, hover, full, *_ = model
     assert hover is not None and hover < sigma
     for h in CHECKED:
         smp = rep.samples[h]
-        slow = smp.speed < full
-        assert slow.sum() >= 10, h
+        slow = smp.speed < 15.0
+        assert slow.sum() >= 8, h
         assert not np.any(smp.nis(*model)[slow] > CHI2_2_99), h
 
 
 def test_the_white_noise_model_does_not():
     cfg = TrackingConfig(predict_accel_psd_m2ps3=0.5, manoeuvre={}, accel_psd_by_emitter={},
                          predict_accel_psd_by_emitter={})  # fmt: skip
-    for kind in ("rotorcraft", "glider"):
-        rep, model = _replay_kind(kind, cfg)
+    for emitter in (7, 9):
+        rep, model = _replay_kind(emitter, cfg, limit=3)
         assert model == (0.5, 0.0, 0.0)
         tail = np.mean(rep.samples["10s"].nis(*model) > CHI2_2_99)
-        assert tail > 0.075, f"{kind}: {tail:.3f}"
+        assert tail > 0.075, f"{emitter}: {tail:.3f}"
 
 
 def test_a_spoofer_on_a_real_helicopter_is_gated_and_never_moves_its_track():

@@ -338,6 +338,16 @@ class Track:
                 return self.fallback
         return m
 
+    def predict_psd(self) -> float:
+        """The white q of predictions made now (m^2/s^3): the kind's, scaled like the speed-
+        dependent allowance below its full speed (0 at rest: a hovering or parked target is
+        allowed the rest allowance alone, ``Manoeuvre.hover_sigma_mps``)."""
+        m = self.effective_manoeuvre()
+        if m.hover_sigma_mps is None:
+            return self.predict_accel_psd_m2ps3
+        speed = speed_bound_mps(self.kf.x[3:5], self.kf.P[3:5, 3:5])
+        return self.predict_accel_psd_m2ps3 * min(speed / m.full_speed_mps, 1.0)
+
     def manoeuvre_sigma(self) -> float:
         """The manoeuvre std (m/s) of predictions made now: the kind's allowance
         (``effective_manoeuvre``) at the track's speed bound (``speed_bound_mps``,
@@ -357,7 +367,7 @@ class Track:
         ``to_obstacle``), in closed form: it runs for every report (the gate)."""
         dt = max(t_s - self.t_s, 0.0)
         x, p = self.kf.x, self.kf.P
-        q = self.predict_accel_psd_m2ps3 * dt**3 / 3.0
+        q = self.predict_psd() * dt**3 / 3.0
         sigma, tau = self.manoeuvre_sigma(), self.effective_manoeuvre().tau_s
         if sigma > 0.0 and tau > 0.0:
             u = dt / tau
@@ -428,7 +438,7 @@ class Track:
             state=self.kf.x[HORIZONTAL],
             state_cov=self.kf.P[np.ix_(HORIZONTAL, HORIZONTAL)],
             t0_s=self.t_s - plan_t0_s,
-            accel_psd=self.predict_accel_psd_m2ps3,
+            accel_psd=self.predict_psd(),
             radius=radius_m,
             alpha=alpha,
             name=self.track_id,
