@@ -334,7 +334,7 @@ def _default_manoeuvres() -> dict[str, Manoeuvre]:
     # none) is fitted on every recording reported without a category. 14 and "mavlink" are
     # calibrated on the simulated intruders only.
     return {
-        "default": Manoeuvre(40.0, 5.0, 4.0, 30.0),  # every recording, no category
+        "default": Manoeuvre(50.0, 10.0, 4.0, 60.0, steady_sigma_mps=25.0),  # no category
         "7": Manoeuvre(25.0, 30.0, 4.0, 90.0, steady_sigma_mps=15.0),  # air ambulances
         "9": Manoeuvre(25.0, 10.0, 4.0, 30.0),  # gliders, circling in thermals
         "1": Manoeuvre(60.0, 10.0, 4.0, 90.0, steady_sigma_mps=25.0),  # survey, calibration
@@ -351,7 +351,7 @@ def _calibrated_filter_q() -> dict[str, float]:
 
 
 def _calibrated_prediction_q() -> dict[str, float]:
-    return {"default": 2.0, "1": 2.0, "3": 0.0, "7": 2.0, "9": 0.0}
+    return {"default": 0.0, "1": 2.0, "3": 0.0, "7": 2.0, "9": 0.0}
 
 
 @dataclass
