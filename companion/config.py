@@ -580,7 +580,11 @@ class MissionConfig:
     above home); the mission's take-off item finishes the climb."""
     step_timeout_s: float = setting(1.5, gt=0)
     item_timeout_s: float = setting(0.25, gt=0)
-    retries: int = setting(5, ge=0)
+    retries: int = setting(10, ge=0)
+    """Tries after the first of one handshake (a request and its reply). Over a link that drops
+    30 % each way a handshake fails 51 % of the time: 6 tries leave one of about 57 handshakes
+    failed (a mission's upload and verifying download are about 20), 11 one in about 1600; on
+    a dead link the cost is 11 step timeouts, within upload_deadline_s."""
     upload_deadline_s: float = setting(30.0, gt=0)
     """One upload attempt (MISSION_COUNT to the verifying download) ends by this deadline
     (timebase seconds: wall, or sim seconds in lock-step)."""

@@ -95,9 +95,13 @@ def test_errors_name_the_key(tmp_path, text, words):
 
 
 def test_a_partial_manoeuvre_table_keeps_the_speed_dependence_it_does_not_name(tmp_path):
-    cfg = load_config(write(tmp_path, "[tracking.manoeuvre.7]\nsigma_mps = 12.0\n"))
+    cfg = load_config(write(tmp_path, "[tracking.manoeuvre.7]\nsigma_mps = 20.0\n"))
     heli = cfg.tracking.manoeuvre["7"]
-    assert (heli.sigma_mps, heli.hover_sigma_mps, heli.full_speed_mps) == (12.0, 4.0, 30.0)
+    assert (heli.sigma_mps, heli.hover_sigma_mps, heli.full_speed_mps) == (20.0, 4.0, 90.0)
+    assert heli.steady_sigma_mps == 15.0
+    # A kept value that the new one contradicts is named, not silently dropped.
+    with pytest.raises(ConfigError, match=r"tracking\.manoeuvre\.7\.steady_sigma_mps"):
+        load_config(write(tmp_path, "[tracking.manoeuvre.7]\nsigma_mps = 12.0\n"))
     uav = load_config(write(tmp_path, "[tracking.manoeuvre.14]\ntau_s = 5.0\n"))
     assert uav.tracking.manoeuvre["14"].hover_sigma_mps is None
 

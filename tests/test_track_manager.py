@@ -154,9 +154,11 @@ def test_a_shadow_of_the_same_aircraft_is_merged_back():
     flying(mgr, "icao:ABCDEF", 0.0, 5)  # east at 10 m/s, at E 40 at t 4
     assert mgr.ingest(meas("icao:ABCDEF", 5.0, e=250.0)) == "gate"  # one report 200 m off
     assert mgr.get("icao:ABCDEF#2") is not None
-    for k in (6.0, 7.0):
+    for k in (6.0, 7.0, 8.0, 9.0):
         assert mgr.ingest(meas("icao:ABCDEF", k, e=10.0 * k)) is None
-    mgr.prune(8.0)  # the shadow's prediction has spread over the aircraft's own: merged
+    mgr.prune(7.0)  # 2 s on, the 10 m/s shadow's spread does not yet reach 170 m: kept
+    assert mgr.get("icao:ABCDEF#2") is not None
+    mgr.prune(10.0)  # its prediction has spread over the aircraft's own: merged
     assert mgr.get("icao:ABCDEF#2") is None and mgr.counters.merged == 1
 
 
