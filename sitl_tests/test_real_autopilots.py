@@ -131,7 +131,7 @@ def test_mission_round_trip_matches_the_tolerated_differences(sitl, flavor):
 
 
 def _fly_mission(vehicle: Vehicle, missions: MissionClient, flavor: str, first_seq: int) -> None:
-    """Start an uploaded take-off mission the way the companion does (machine.start_flight):
+    """Start an uploaded take-off mission the way the companion does (takeoff.start_flight):
     ArduCopter arms in GUIDED, takes off there, then flies AUTO; PX4 flies MISSION from the
     ground."""
     if flavor == "ardupilot":

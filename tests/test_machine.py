@@ -2,6 +2,7 @@
 
 Pure: no socket, no clock, no planner run. A "blocked" picture is an intruder parked on the
 route; a clear one has no traffic. Plans are answered with hand-made ``RoutePlan`` values.
+Every decision of every test is also checked to record each phase change it makes, with why.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import pytest
 from companion.airspace import Airspace
 from companion.config import CompanionConfig
 from companion.geodesy import EnuFrame
+from companion.guidance.decision_base import DecisionBase
 from companion.guidance.machine import (
     AUTOPILOTS,
     Arm,
@@ -32,10 +34,10 @@ from companion.guidance.machine import (
     Takeoff,
     Upload,
     VehicleView,
-    decide,
     initial_state,
     leave_actions,
 )
+from companion.guidance.machine import decide as machine_decide
 from companion.guidance.route_planning import RoutePlan
 from companion.traffic.picture import TrafficPicture
 from planner.obstacles import ConstantVelocityObstacle
@@ -56,6 +58,23 @@ def blocked(t_s: float, at=(0.0, 400.0)) -> TrafficPicture:
         name="icao:ABCDEF",
     )
     return TrafficPicture(t_s, (parked,), frozenset({"icao:ABCDEF"}))
+
+
+def decide(state: LoopState, obs: Observation, ctx: Context):
+    """``machine.decide``, checking that each phase change it made is recorded once ("phase":
+    from, to, a reason), in order, from the phase it was given to the one it returns."""
+    new, actions = machine_decide(state, obs, ctx)
+    changes = [a.fields for a in actions if isinstance(a, Record) and a.event == "phase"]
+    walked = [state.phase.value] + [c["to"] for c in changes]
+    assert [c["from"] for c in changes] == walked[:-1], changes
+    assert walked[-1] == new.phase.value, (changes, new.phase)
+    assert all(c["why"] and c["from"] != c["to"] for c in changes), changes
+    return new, actions
+
+
+def phase_changes(actions) -> list[tuple[str, str]]:
+    return [(a.fields["from"], a.fields["to"]) for a in actions
+            if isinstance(a, Record) and a.event == "phase"]  # fmt: skip
 
 
 def context(flavor: str = "ardupilot", fly: bool = True, **loop) -> Context:
@@ -166,7 +185,9 @@ def test_guided_takeoff_enters_the_mission_mode_once_off_the_ground():
     s, _ = answer(s, ctx, 12.0, vehicle())
     s, acts = answer(s, ctx, 12.0, vehicle(armed=True))
     assert s.phase is Phase.TAKEOFF and io(acts) == []  # climbing: nothing more to ask yet
-    assert [a.event for a in acts if isinstance(a, Record)] == ["takeoff"]
+    records = [a for a in acts if isinstance(a, Record)]
+    assert [a.event for a in records] == ["phase", "takeoff"]
+    assert (records[0].fields["from"], records[0].fields["to"]) == ("ground", "takeoff")
     climbing = vehicle((0.0, 0.0, 5.0), "GUIDED", armed=True, on_ground=False)
     s, acts = decide(s, observe(14.0, climbing), ctx)
     first = s.mission.items[1].seq
@@ -455,3 +476,67 @@ def test_leaving_the_vehicle_when_stopped_depends_on_where_it_is():
     assert isinstance(hold, Hold) and np.allclose(hold.point_enu_m, v.pos_enu_m[:2])
     assert leave_actions(replace(s, stopped=True), observe(30.0, v))[0] == []
     assert leave_actions(replace(s, phase=Phase.LANDING), observe(30.0, v))[0] == []
+
+
+def test_every_phase_change_of_a_flight_is_recorded_with_why():
+    """Settle, plan, upload, arm, take off, climb into the mission, meet traffic, hold, replan,
+    wait at P, depart, reach the goal, land: one "phase" record per change, in order."""
+    ctx = context(fly=True)
+    seen: list[tuple[str, str]] = []
+    s, v = initial_state(), vehicle()
+    s, acts = decide(s, observe(10.0, v), ctx)  # settled: the first plan
+    seen += phase_changes(acts)
+    s, acts = answer(s, ctx, 10.0, v, value=route([[0.0, 0.0], [0.0, 795.0]], 23.0))
+    s, acts = answer(s, ctx, 10.0, v)  # uploaded
+    s, acts = decide(s, observe(12.0, v), ctx)  # the route passes again: GUIDED, arm, take off
+    for armed in (False, True, True):
+        s, acts = answer(s, ctx, 12.0, vehicle(armed=armed))
+        seen += phase_changes(acts)
+    climbing = vehicle((0.0, 0.0, 5.0), "GUIDED", armed=True, on_ground=False)
+    s, _ = decide(s, observe(14.0, climbing), ctx)
+    s, _ = answer(s, ctx, 14.0, climbing)
+    s, _ = answer(s, ctx, 14.0, climbing)  # in AUTO
+    up = vehicle((0.0, 100.0, 29.0), "AUTO", armed=True, on_ground=False, seq=2, speed=10.0)
+    s, acts = decide(s, observe(30.0, up), ctx)
+    seen += phase_changes(acts)
+    pic = blocked(31.0)
+    s, acts = decide(s, observe(31.0, up, pic), ctx)  # the route fails: hold at P
+    seen += phase_changes(acts)
+    s, acts = answer(s, ctx, 31.1, up, picture=pic)
+    p = io(acts)[0].start_enu_m
+    depart = 50.0
+    s, _ = answer(s, ctx, 31.2, up, value=route([p, [450.0, 400.0], [0, 795.0]], depart),
+                  picture=pic)  # fmt: skip
+    s, acts = answer(s, ctx, 31.3, up, picture=pic)  # uploaded: wait at P
+    seen += phase_changes(acts)
+    at_p = replace(up, pos_enu_m=np.array([*p, 30.0]), mode="GUIDED", speed_mps=0.0)
+    s, _ = decide(s, observe(depart + 0.01, at_p, pic), ctx)
+    s, _ = answer(s, ctx, depart + 0.02, at_p, picture=pic)
+    s, acts = answer(s, ctx, depart + 0.03, at_p, picture=pic)  # resumed
+    seen += phase_changes(acts)
+    there = replace(at_p, pos_enu_m=np.array([0.0, 798.0, 30.0]), mode="AUTO")
+    s, acts = decide(s, observe(120.0, there), ctx)
+    seen += phase_changes(acts)
+    s, acts = decide(s, observe(140.0, replace(there, armed=False, on_ground=True)), ctx)
+    seen += phase_changes(acts)
+    assert seen == [
+        ("settling", "ground"),
+        ("ground", "takeoff"),
+        ("takeoff", "cruise"),
+        ("cruise", "hold"),
+        ("hold", "depart"),
+        ("depart", "cruise"),
+        ("cruise", "landing"),
+        ("landing", "done"),
+    ]
+    assert s.phase is Phase.DONE
+
+
+def test_the_phase_changes_only_through_enter_which_records_it():
+    d = DecisionBase(initial_state(), observe(0.0, vehicle()), context())
+    with pytest.raises(ValueError, match="enter"):
+        d.set(phase=Phase.GROUND)
+    d.enter(Phase.SETTLING, "already there")  # no change, no record
+    d.enter(Phase.GROUND, "settled")
+    assert d.state.phase is Phase.GROUND
+    assert d.actions == [Record("phase", {"from": "settling", "to": "ground", "why": "settled"})]

@@ -51,10 +51,12 @@ from companion.guidance.events import EventLog, obstacle_records
 from companion.guidance.executor import PlanExecutor, make_executor
 from companion.guidance.machine import (
     AUTOPILOTS,
+    Action,
     Arm,
     Context,
     Disarm,
     Hold,
+    IoAction,
     LoopState,
     Notify,
     Observation,
@@ -477,13 +479,15 @@ class Companion:
 
     # ---------------------------------------------------------------------------- executing
 
-    def execute(self, actions: list[Any], obs: Observation) -> tuple[Result, ...]:
+    def execute(self, actions: list[Action], obs: Observation) -> tuple[Result, ...]:
         results = []
         for a in actions:
             if isinstance(a, Record):
                 fields = dict(a.fields)
                 if a.event == "trigger":
                     fields["obstacles"] = obstacle_records(obs.picture.at(obs.t_s))
+                elif a.event == "phase":
+                    log.info("phase %s -> %s: %s", fields["from"], fields["to"], fields["why"])
                 self.events.record(a.event, **fields)
             elif isinstance(a, Notify):
                 log.warning("%s", a.text)
@@ -492,7 +496,7 @@ class Companion:
                 results.append(self._io(a))
         return tuple(results)
 
-    def _io(self, a: Any) -> Result:
+    def _io(self, a: IoAction) -> Result:
         try:
             if isinstance(a, Plan):
                 return self._plan(a)
