@@ -30,6 +30,22 @@ half-plane bound holds per point, and a path that bends round an obstacle can me
 probability up to exp(-z^2 / 2) over its whole length. The companion's guarantee is per
 instant (below), so either model keeps it; ``bench/risk_models.py`` measures both.
 
+Mixture obstacles (``planner.obstacles.MixtureObstacle``): X ~ sum_k w_k N(mu_k(t), Sigma_k(t)).
+The event |x - X| <= r has probability sum_k w_k P_k(|x - X_k| <= r), and for each component the
+argument above bounds P_k(|x - X_k| <= r) by alpha_k when x keeps r from component k's domain at
+level alpha_k (either model). So if the levels satisfy sum_k w_k alpha_k <= alpha_i, keeping r
+from every component's domain bounds P(|x - X| <= r) by sum_k w_k alpha_k <= alpha_i: the
+obstacle's share of Delta, as for a single Gaussian, so Eq. 11 and the guarantee below are
+unchanged. The levels may differ from one instant to the next (the bound is per instant): the
+checker (``planner.risk``) chooses them per check step, for every instant of the step.
+``mixture_levels`` chooses them so that the domains are small: every component's domain gets
+the same physical size R along its major axis, alpha_k = tail(R / s_k) with s_k the
+component's largest position std and tail the model's one-dimensional tail (tail(z) =
+``level(z^2)``: exp(-z^2 / 2) for the chi-square ellipse, Phi(-z) for the half-plane), R solved
+by bisection for sum_k w_k tail(R / s_k) = alpha_i. A component whose spread is small next to
+R gets a small domain of a tiny level; one whose weight is small gets a large level. Every
+alpha_k lies below the model's alpha limit (tail(z) < tail(0) = alpha_limit for R > 0).
+
 The guarantee for a companion that replans (ccrrt's statement; the README's "The guarantee").
 A route is a timed path x(t) (planner/timing.py: a speed on each leg, a hover at a vertex),
 checked against obstacles N(mu_i(t), Sigma_i(t)) predicted by the tracker from its reports:
@@ -64,6 +80,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.special import ndtr
 from scipy.stats import chi2, norm
 
 
@@ -133,7 +150,7 @@ class EllipseRisk(RiskModel):
         return chi2.isf(alpha, 2)
 
     def _level(self, k: np.ndarray) -> np.ndarray:
-        return chi2.sf(k, 2)
+        return np.exp(-0.5 * np.maximum(k, 0.0))  # chi2.sf(k, 2), without its overhead
 
 
 class HalfPlaneRisk(RiskModel):
@@ -148,7 +165,7 @@ class HalfPlaneRisk(RiskModel):
         return norm.isf(alpha) ** 2
 
     def _level(self, k: np.ndarray) -> np.ndarray:
-        return norm.sf(np.sqrt(np.maximum(k, 0.0)))
+        return ndtr(-np.sqrt(np.maximum(k, 0.0)))  # norm.sf, without its overhead
 
 
 RISK_MODELS: dict[str, RiskModel] = {m.name: m for m in (EllipseRisk(), HalfPlaneRisk())}
@@ -187,6 +204,79 @@ def allocate_risk(delta: float | None, per_obstacle: Sequence[float | None]) -> 
         raise ValueError(f"the obstacles' own alphas sum to {sum(given)} >= delta = {delta}")
     share = left / free
     return np.array([share if a is None else a for a in per_obstacle], dtype=float)
+
+
+_BISECTIONS = 32  # on log R (a bracket of ratio <= 1e8): R to 5e-9 of itself
+
+
+def mixture_levels(
+    alpha: float | np.ndarray, weights: np.ndarray, stds: np.ndarray, model: RiskModel
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-component levels alpha_k and thresholds k_k of a mixture obstacle at level ``alpha``
+    (module docstring): equal physical size R of every domain, sum_k w_k alpha_k <= alpha.
+
+    ``stds`` (K,) or (K, J): each component's largest position std (m), per check step or
+    instant j; each column is allocated on its own, with ``weights`` (K,) or (K, J) (each
+    column's sum 1; a zero weight pads a column of fewer components: its component's level
+    does not count) and ``alpha`` one level or (J,). Returns (alpha_k, k_k) shaped like
+    ``stds``, k_k = (R / s_k)^2 = ``model.threshold(alpha_k)``. Vectorised over the columns
+    (several obstacles' steps may be allocated in one call)."""
+    s = np.asarray(stds, dtype=float)
+    flat = s.reshape(s.shape[0], -1)
+    n_cols = flat.shape[1]
+    w = np.broadcast_to(np.asarray(weights, dtype=float).reshape(s.shape[0], -1), flat.shape)
+    level = np.broadcast_to(np.asarray(alpha, dtype=float).reshape(-1), (n_cols,))
+    if not model.admits(level):
+        raise ValueError(
+            f"alpha must lie in (0, {model.alpha_limit:g}) for the {model.label} model, got {alpha}"
+        )
+    if np.any(~np.isfinite(flat) | (flat <= 0.0)):
+        raise ValueError(f"stds must be finite and > 0, got {stds!r}")
+    if np.any(w < 0.0) or np.any(np.abs(w.sum(axis=0) - 1.0) > 1e-9):
+        raise ValueError(f"weights must be >= 0 and sum to 1 per column, got {weights!r}")
+    if s.shape[0] == 1:  # one component: its level is the obstacle's
+        return level.reshape(s.shape).copy(), model.threshold(level).reshape(s.shape)
+    # Solve for R on the stds rounded up to 1 % steps, once per run of equal columns (beyond
+    # the covariance cap every step's stds are the same). A larger std only lowers a
+    # component's tail at the same R, so the sum at the true stds stays within alpha, and R is
+    # at most 1 % larger than the exact solution's.
+    code = np.ceil(np.log(flat) / _ROUND)
+    new = np.ones(n_cols, dtype=bool)
+    new[1:] = (
+        np.any(code[:, 1:] != code[:, :-1], axis=0)
+        | np.any(w[:, 1:] != w[:, :-1], axis=0)
+        | (level[1:] != level[:-1])
+    )
+    first = np.flatnonzero(new)
+    run = np.cumsum(new) - 1
+    size = _equal_size(level[first], w[:, first], np.exp(code[:, first] * _ROUND), model)
+    k = (size[run] / flat) ** 2
+    return model.level(k).reshape(s.shape), k.reshape(s.shape)
+
+
+_ROUND = np.log(1.01)
+
+
+def _equal_size(alpha: np.ndarray, w: np.ndarray, s: np.ndarray, model: RiskModel) -> np.ndarray:
+    """The size R (J,) of every component's domain with sum_k w_kj tail(R / s_kj) <= alpha_j,
+    for stds s (K, J): a bisection on log R, kept feasible at its upper end (returned)."""
+    z = np.sqrt(model.threshold(alpha))  # tail(z) = alpha: R = s_max z makes every term <= alpha
+
+    def excess(r: np.ndarray) -> np.ndarray:
+        return np.einsum("kj,kj->j", w, model.level((r / s) ** 2)) - alpha
+
+    lo = np.log(s.min(axis=0) * z * 1e-6)
+    hi = np.log(s.max(axis=0) * z)
+    bad = excess(np.exp(hi)) > 0.0  # rounding in tail(z): widen until the sum is within alpha
+    while np.any(bad):
+        hi[bad] += 1e-9
+        bad = excess(np.exp(hi)) > 0.0
+    for _ in range(_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        over = excess(np.exp(mid)) > 0.0
+        lo = np.where(over, mid, lo)
+        hi = np.where(over, hi, mid)
+    return np.exp(hi)
 
 
 def mahalanobis_sq(x: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:

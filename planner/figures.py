@@ -15,6 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 
+from planner.obstacles import risk_domains  # noqa: E402
 from planner.rrt import PlanResult  # noqa: E402
 from planner.scenario import Scenario  # noqa: E402
 
@@ -52,23 +53,20 @@ def draw_zones(ax, zones) -> None:
 
 def draw_scenario(ax, scenario: Scenario, t_s: float = 0.0) -> None:
     """Risk ellipses (at time t_s for moving obstacles), start, goal region, bounds."""
-    for i, (obs, k) in enumerate(zip(scenario.obstacles, scenario.thresholds, strict=True)):
-        mean, cov = (m[0] for m in obs.predict(np.array([t_s])))
-        label = "risk domain" if i == 0 else None
-        ring = ellipse_outline(mean, k * cov)
-        ax.fill(ring[:, 0], ring[:, 1], color="tab:red", alpha=0.25, lw=0, label=label)
-        ax.plot(ring[:, 0], ring[:, 1], color="tab:red", lw=1.2)
-        if obs.radius > 0.0:
-            grown = ellipse_outline(mean, k * cov, obs.radius)
-            ax.plot(
-                grown[:, 0],
-                grown[:, 1],
-                color="tab:red",
-                lw=0.8,
-                ls="--",
-                label="grown by radius" if i == 0 else None,
-            )
-        ax.plot(*mean, "x", color="darkred", ms=5)
+    first = True
+    for obs, a in zip(scenario.obstacles, scenario.alphas, strict=True):
+        for means, shapes in risk_domains(obs, a, scenario.risk, np.array([t_s])):
+            mean, shape = means[0], shapes[0]
+            ring = ellipse_outline(mean, shape)
+            label = "risk domain" if first else None
+            ax.fill(ring[:, 0], ring[:, 1], color="tab:red", alpha=0.25, lw=0, label=label)
+            ax.plot(ring[:, 0], ring[:, 1], color="tab:red", lw=1.2)
+            if obs.radius > 0.0:
+                grown = ellipse_outline(mean, shape, obs.radius)
+                ax.plot(grown[:, 0], grown[:, 1], color="tab:red", lw=0.8, ls="--",
+                        label="grown by radius" if first else None)  # fmt: skip
+            ax.plot(*mean, "x", color="darkred", ms=5)
+            first = False
     draw_zones(ax, scenario.zones)
     goal = plt.Circle(
         scenario.goal, scenario.goal_radius, color="tab:green", alpha=0.4, label="goal region"

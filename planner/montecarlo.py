@@ -22,6 +22,11 @@ often the ownship comes within the obstacle's radius r_i of one (ENU metres, pla
   obstacle's independent per-step noise lets that union exceed alpha_i; ``p_step_max`` reports
   the worst probability at a step-grid time (what the bound promises) next to the whole-path
   ``p``. The max over many grid times of noisy estimates is biased upward by sampling noise.
+  A turning component's mean flies an arc (``turn_rate_rps``): its simulated trajectories are
+  the straight ones moved by the arc's offset from the straight mean, so each position still has
+  exactly the predicted distribution.
+* Mixture obstacle (``MixtureObstacle``): each draw picks a component with probability its
+  weight and simulates that component's trajectory as above.
 * Static obstacles get the same per-instant figure: ``p_step_max`` is the worst, over points of
   the path at most ``_POINT_SPACING`` x min(radius, smallest sigma) apart (but no more than
   ``_MAX_POINTS`` points), of the fraction of
@@ -42,7 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import binomtest
 
-from planner.obstacles import ConstantVelocityObstacle, GaussianObstacle
+from planner.obstacles import ConstantVelocityObstacle, GaussianObstacle, MixtureObstacle
 from planner.scenario import Scenario
 
 _CHUNK = 25_000  # samples per chunk (bounds memory; progress is reported per chunk)
@@ -268,6 +273,9 @@ def _moving_hits(
         m = min(sub, n - lo)
         x0 = rng.multivariate_normal(obs.state, obs.state_cov, size=m, method="cholesky")
         pos = _trajectories(x0, dts, obs.accel_psd, rng)  # (m, steps, 2) at the grid times
+        if obs.turn_rate_rps != 0.0:  # the arc's offset from the straight mean
+            straight = obs.state[:2] + (eff - obs.t0_s)[:, None] * obs.state[2:]
+            pos = pos + (obs.mean_positions(grid) - straight)[None]
         at_step = pos - own_step[None]
         counts += (np.einsum("stk,stk->st", at_step, at_step) <= r2).sum(axis=0)
         rel = (1.0 - w) * pos[:, k] + w * pos[:, k1] - own_fine[None]
@@ -280,6 +288,29 @@ def _moving_hits(
         closest = rel[:, :-1] + np.clip(s, 0.0, 1.0)[..., None] * e
         swept = np.einsum("stk,stk->st", closest, closest) <= r2
         hits[lo : lo + m] = near.any(axis=1) | swept.any(axis=1)
+    return hits, counts
+
+
+def _mixture_hits(
+    obs: MixtureObstacle,
+    n: int,
+    path: np.ndarray,
+    times_s: np.ndarray,
+    dt_s: float,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``_moving_hits`` for a mixture: each of the n draws follows the component drawn for it
+    (probability its weight). Every component's step grid is the same (the path's)."""
+    pick = rng.choice(len(obs.weights), size=n, p=obs.weights)
+    hits = np.zeros(n, dtype=bool)
+    counts = None
+    for k, comp in enumerate(obs.components):
+        mine = pick == k
+        if not mine.any():
+            continue
+        hit, got = _moving_hits(comp, int(mine.sum()), path, times_s, dt_s, rng)
+        hits[mine] = hit
+        counts = got if counts is None else counts + got
     return hits, counts
 
 
@@ -327,7 +358,7 @@ def monte_carlo_risk(
     samples = int(samples)
     obstacles = scenario.obstacles
     rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(len(obstacles))]
-    moving = [isinstance(o, ConstantVelocityObstacle) for o in obstacles]
+    moving = [not isinstance(o, GaussianObstacle) for o in obstacles]
     hits_per = np.zeros(len(obstacles), dtype=np.int64)
     step_counts: list[np.ndarray | None] = [None] * len(obstacles)
     union_hits = 0
@@ -344,6 +375,8 @@ def monte_carlo_risk(
                 hit = _static_hits(x, obs.mean, path, float(obs.radius))
                 if obs.radius > 0.0:  # a point obstacle is never within 0 of a point
                     drawn[i] = x
+            elif isinstance(obs, MixtureObstacle):
+                hit, counts = _mixture_hits(obs, n, path, times_s, dt_s, rngs[i])
             else:
                 hit, counts = _moving_hits(obs, n, path, times_s, dt_s, rngs[i])
                 step_counts[i] = counts if step_counts[i] is None else step_counts[i] + counts

@@ -1,11 +1,14 @@
-"""Gaussian obstacles: static N(mu, Sigma) and moving (constant-velocity) predictions.
+"""Gaussian obstacles: static N(mu, Sigma), moving (constant-velocity) predictions, and mixtures
+of moving ones.
 
 Frames and units: positions in a local ENU frame, metres (the paper's scenario uses unitless
 "metres" too); time in seconds on the planner's clock, where t = 0 is the moment the plan starts.
 Each obstacle may carry a physical radius ``radius`` (metres): the protected zone around it plus
 the ownship's own radius, so that "collision" means the ownship comes within ``radius`` of the
 obstacle's true position. ``alpha`` is the obstacle's own risk level (paper Eq. 10: alpha_i =
-Delta / B when it is left as None).
+Delta / B when it is left as None). A ``MixtureObstacle`` is a weighted sum of moving Gaussian
+predictions (a straight one, a coordinated turn, a hover): its level alpha is shared among its
+components by ``planner.chance.mixture_levels``.
 """
 
 from __future__ import annotations
@@ -13,6 +16,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+
+from planner.chance import RiskModel, mixture_levels
 
 
 def check_covariance(cov: np.ndarray, name: str, what: str = "cov") -> np.ndarray:
@@ -82,6 +87,11 @@ class GaussianObstacle:
         )
 
 
+MAX_TURN_RATE_RPS = 1.0
+"""The largest turn rate a turning component may have (rad/s, 57 deg/s: beyond any aircraft's
+coordinated turn); with the check step at most pi s the step bound holds."""
+
+
 def manoeuvre_variance(dt: np.ndarray, sigma_mps: float, tau_s: float) -> np.ndarray:
     """Position variance (m^2, per axis) after ``dt`` s of a velocity deviation that is an
     Ornstein-Uhlenbeck process of stationary std ``sigma_mps`` and time constant ``tau_s``
@@ -119,6 +129,11 @@ class ConstantVelocityObstacle:
     For times before t0_s the state at t0_s is used (no back-prediction). n^T Sigma(t) n is
     convex in t up to the cap and constant after it, which the step bound of ``planner.risk``
     relies on.
+    ``turn_rate_rps`` (rad/s, counter-clockwise positive; 0: straight): the mean flies a
+    coordinated turn instead, along a circular arc at the estimated speed, with the same
+    covariance (a mixture's turning component, ``MixtureObstacle``). Within a check step the
+    mean then stays inside the disc on its chord (an arc of at most pi subtends at least a
+    right angle), which is what the step bound needs: |turn_rate_rps| dt_s <= pi.
     """
 
     state: np.ndarray
@@ -132,6 +147,7 @@ class ConstantVelocityObstacle:
     manoeuvre_tau_s: float = 0.0
     cov_cap_s: float | None = None
     mean_stop_s: float | None = None
+    turn_rate_rps: float = 0.0
     _p: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -164,6 +180,11 @@ class ConstantVelocityObstacle:
                 f"obstacle {self.name!r}: mean_stop_s must be None or finite and at least "
                 f"cov_cap_s ({self.cov_cap_s}), got {self.mean_stop_s}"
             )
+        if not (np.isfinite(self.turn_rate_rps) and abs(self.turn_rate_rps) <= MAX_TURN_RATE_RPS):
+            raise ValueError(
+                f"obstacle {self.name!r}: turn_rate_rps must be finite and at most "
+                f"{MAX_TURN_RATE_RPS} rad/s in size, got {self.turn_rate_rps}"
+            )
         _check_common(self.name, float(self.radius), self.alpha)
         # Position/velocity blocks of P, kept as 2x2 arrays for the closed-form prediction.
         object.__setattr__(self, "_p", (cov[:2, :2], cov[:2, 2:], cov[2:, 2:]))
@@ -175,8 +196,7 @@ class ConstantVelocityObstacle:
     def predict(self, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Means (T, 2) and covariances (T, 2, 2) of position at planner times ``times_s``."""
         t = np.atleast_1d(np.asarray(times_s, dtype=float))
-        t_mean = t if self.mean_stop_s is None else np.minimum(t, self.mean_stop_s)
-        means = self.state[:2] + np.maximum(t_mean - self.t0_s, 0.0)[:, None] * self.state[2:]
+        means = self.mean_positions(t)
         dt = np.maximum(t - self.t0_s, 0.0)
         if self.cov_cap_s is not None:
             dt = np.maximum(np.minimum(t, self.cov_cap_s) - self.t0_s, 0.0)
@@ -187,6 +207,19 @@ class ConstantVelocityObstacle:
         covs = ppp + d * (ppv + ppv.T) + d**2 * pvv + noise[:, None, None] * np.eye(2)
         return means, 0.5 * (covs + np.transpose(covs, (0, 2, 1)))
 
+    def mean_positions(self, times_s: np.ndarray) -> np.ndarray:
+        """Means (T, 2) of position at planner times ``times_s`` (1-D): straight at the
+        estimated velocity, or along the arc of ``turn_rate_rps``; stopped at ``mean_stop_s``."""
+        t = times_s if self.mean_stop_s is None else np.minimum(times_s, self.mean_stop_s)
+        d = np.maximum(t - self.t0_s, 0.0)
+        v = self.state[2:]
+        w = self.turn_rate_rps
+        if w == 0.0:
+            return self.state[:2] + d[:, None] * v
+        # The integral of the velocity rotated by w s over s in [0, d].
+        a, b = np.sin(w * d) / w, (1.0 - np.cos(w * d)) / w
+        return self.state[:2] + np.column_stack([a * v[0] - b * v[1], b * v[0] + a * v[1]])
+
     def shifted(self, shift_s: float) -> ConstantVelocityObstacle:
         """The same obstacle on a planner clock that starts ``shift_s`` s later."""
         cap = None if self.cov_cap_s is None else self.cov_cap_s - shift_s
@@ -194,4 +227,100 @@ class ConstantVelocityObstacle:
         return replace(self, t0_s=self.t0_s - shift_s, cov_cap_s=cap, mean_stop_s=stop)
 
 
-Obstacle = GaussianObstacle | ConstantVelocityObstacle
+@dataclass(frozen=True)
+class MixtureObstacle:
+    """A moving obstacle whose position is a Gaussian mixture: with probability ``weights[k]``
+    it follows the prediction ``components[k]`` (each a ``ConstantVelocityObstacle`` on the
+    same planner clock: straight, turning or hovering).
+
+    ``radius`` (m) is the mixture's, and every component's: None takes the components' own,
+    which must then agree; a number replaces theirs (so ``dataclasses.replace(mixture,
+    radius=r)`` grows them all). ``alpha`` is the mixture's level; the components carry none
+    (``planner.chance.mixture_levels`` shares it among them). Weights are positive and sum to 1
+    (within 1e-9). The components share ``t0_s``."""
+
+    weights: np.ndarray
+    components: tuple[ConstantVelocityObstacle, ...]
+    radius: float | None = None
+    alpha: float | None = None
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        who = f"obstacle {self.name!r}"
+        comps = tuple(self.components)
+        if not comps or not all(isinstance(c, ConstantVelocityObstacle) for c in comps):
+            raise ValueError(
+                f"{who}: components must be one or more ConstantVelocityObstacle, got "
+                f"{[type(c).__name__ for c in comps]}"
+            )
+        try:
+            w = np.asarray(self.weights, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{who}: weights must be numbers, got {self.weights!r}") from None
+        if w.shape != (len(comps),) or not np.all(np.isfinite(w)) or np.any(w <= 0.0):
+            raise ValueError(
+                f"{who}: weights must be {len(comps)} finite positive numbers (one per "
+                f"component), got {self.weights!r}"
+            )
+        if abs(w.sum() - 1.0) > 1e-9:
+            raise ValueError(f"{who}: weights must sum to 1, got {w.sum()!r}")
+        if len({c.t0_s for c in comps}) > 1:
+            raise ValueError(
+                f"{who}: components must share t0_s (one estimate's predictions), got "
+                f"{[c.t0_s for c in comps]}"
+            )
+        if any(c.alpha is not None for c in comps):
+            raise ValueError(f"{who}: components carry no alpha of their own (the mixture's rules)")
+        radius = self.radius
+        if radius is None:
+            radii = {float(c.radius) for c in comps}
+            if len(radii) > 1:
+                raise ValueError(f"{who}: components have different radii {sorted(radii)}")
+            radius = radii.pop()
+        _check_common(self.name, float(radius), self.alpha)
+        comps = tuple(c if c.radius == radius else replace(c, radius=float(radius)) for c in comps)
+        object.__setattr__(self, "weights", w)
+        object.__setattr__(self, "components", comps)
+        object.__setattr__(self, "radius", float(radius))
+
+    @property
+    def is_static(self) -> bool:
+        return False
+
+    def predict(self, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The mixture's moment-matched mean (T, 2) and covariance (T, 2, 2) at planner times
+        ``times_s``: sum_k w_k m_k and sum_k w_k (Sigma_k + (m_k - m)(m_k - m)^T). For plots and
+        distance tests; the risk domains are the components' (``planner.risk``)."""
+        parts = [c.predict(times_s) for c in self.components]
+        w = self.weights
+        mean = sum(wk * m for wk, (m, _) in zip(w, parts, strict=True))
+        cov = sum(
+            wk * (c + np.einsum("ti,tj->tij", m - mean, m - mean))
+            for wk, (m, c) in zip(w, parts, strict=True)
+        )
+        return mean, cov
+
+    def shifted(self, shift_s: float) -> MixtureObstacle:
+        """The same mixture on a planner clock that starts ``shift_s`` s later."""
+        return replace(self, components=tuple(c.shifted(shift_s) for c in self.components))
+
+
+Obstacle = GaussianObstacle | ConstantVelocityObstacle | MixtureObstacle
+
+
+def risk_domains(
+    obs: Obstacle, alpha: float, model: RiskModel, times_s: np.ndarray
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The risk domains of ``obs`` at level ``alpha`` at the instants ``times_s``: per domain,
+    means (T, 2) and shapes k Sigma (T, 2, 2) (ENU m), each to be kept ``obs.radius`` from.
+    One for a Gaussian; one per component for a mixture, its level shared at each instant
+    (``planner.chance.mixture_levels``, with the instant's stds). For start and goal tests and
+    plots; the checker allocates per check step (``planner.risk``)."""
+    t = np.atleast_1d(np.asarray(times_s, dtype=float))
+    if not isinstance(obs, MixtureObstacle):
+        means, covs = obs.predict(t)
+        return [(means, model.threshold(alpha) * covs)]
+    parts = [c.predict(t) for c in obs.components]
+    stds = np.array([np.sqrt(np.linalg.eigvalsh(c)[:, -1]) for _, c in parts])
+    _, ks = mixture_levels(alpha, obs.weights, stds, model)
+    return [(m, k[:, None, None] * c) for (m, c), k in zip(parts, ks, strict=True)]

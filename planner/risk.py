@@ -23,6 +23,13 @@ so nothing slips through between steps:
     dominates the other in the Loewner order, else their sum, which dominates both.
 This is the discrete-time constraint of Eq. 5 made continuous at the cost of a small inflation
 (shrinking with dt). Motions that end after the prediction horizon (``horizon_s``) are not free.
+
+Mixture obstacles (``planner.obstacles.MixtureObstacle``): each component is a moving domain of
+its own, at a level that may change from step to step (``mixture_step_thresholds``: the
+obstacle's alpha_i shared by ``planner.chance.mixture_levels`` at the step's stds, so that
+sum_k w_k alpha_k <= alpha_i at every instant of the step). A component whose grown step
+region lies inside another's at every step is left out (``_contained``): a motion clear of
+the other is clear of it. The searches see only more moving domains.
 """
 
 from __future__ import annotations
@@ -35,8 +42,9 @@ import numpy as np
 from numba import njit
 
 from planner.boxed import Boxed, boxed
+from planner.chance import RiskModel, mixture_levels
 from planner.geometry import point_ellipse_distance, segment_hits
-from planner.obstacles import Obstacle
+from planner.obstacles import MixtureObstacle, Obstacle
 from planner.scenario import Scenario
 from planner.zones import Zone, ZoneBundle, zone_arrays, zones_segment_ok
 
@@ -249,6 +257,67 @@ def _dominates(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (d[..., 0, 0] >= 0.0) & (d[..., 1, 1] >= 0.0) & (det >= -1e-12 * np.abs(a).max())
 
 
+def step_regions(obs: Obstacle, dt_s: float, n_steps: int) -> tuple[np.ndarray, ...]:
+    """A moving Gaussian's region per check step (module docstring): centres (J, 2), shapes
+    (J, 2, 2) that dominate Sigma(t) on the step (to be scaled by the threshold k), and radii
+    (J,) grown by half the mean's motion on the step. ENU m, steps of ``dt_s`` from t = 0."""
+    times = np.arange(n_steps + 1) * dt_s
+    means, covs = obs.predict(times)
+    lo, hi = covs[:-1], covs[1:]
+    upper = np.where(
+        _dominates(hi, lo)[:, None, None],
+        hi,
+        np.where(_dominates(lo, hi)[:, None, None], lo, lo + hi),
+    )
+    centres = 0.5 * (means[:-1] + means[1:])
+    radii = obs.radius + 0.5 * np.linalg.norm(means[1:] - means[:-1], axis=1)
+    return centres, upper, radii
+
+
+def _major_std(shapes: np.ndarray) -> np.ndarray:
+    """sqrt of the largest eigenvalue of each 2x2 symmetric matrix (..., 2, 2), closed form."""
+    a, b, c = shapes[..., 0, 0], shapes[..., 0, 1], shapes[..., 1, 1]
+    return np.sqrt(0.5 * (a + c) + np.hypot(0.5 * (a - c), b))
+
+
+def mixture_step_thresholds(
+    mixtures: list[tuple[MixtureObstacle, float]], dt_s: float, n_steps: int, risk: RiskModel
+) -> list[tuple[tuple[np.ndarray, ...], np.ndarray]]:
+    """Per mixture (obstacle, its threshold k_i, so alpha_i = ``risk.level(k_i)``): each
+    component's ``step_regions`` and its thresholds (K, J) per step, from one vectorised
+    ``mixture_levels`` over every mixture's steps, with the step's major stds."""
+    if not mixtures:
+        return []
+    regions = [[step_regions(c, dt_s, n_steps) for c in m.components] for m, _ in mixtures]
+    width = max(len(m.components) for m, _ in mixtures)
+    stds = np.ones((width, len(mixtures), n_steps))
+    weights = np.zeros((width, len(mixtures), n_steps))
+    alphas = np.empty((len(mixtures), n_steps))
+    for i, ((m, k), regs) in enumerate(zip(mixtures, regions, strict=True)):
+        for c, (_, upper, _) in enumerate(regs):
+            stds[c, i] = np.maximum(_major_std(upper), 1e-9)
+            weights[c, i] = m.weights[c]
+        alphas[i] = risk.level(k)
+    _, ks = mixture_levels(alphas.reshape(-1), weights.reshape(width, -1),
+                           stds.reshape(width, -1), risk)  # fmt: skip
+    ks = ks.reshape(width, len(mixtures), n_steps)
+    return [(regs, ks[: len(regs), i]) for i, regs in enumerate(regions)]
+
+
+def _contained(cen_a, shp_a, rad_a, cen_b, shp_b, rad_b) -> bool:
+    """Region a (ellipse (cen, shp) grown by rad, per step) lies inside region b at every step.
+
+    Sufficient test on support functions: with e = |c_a - c_b| + r_a - r_b, a lies in b when
+    S_b - S_a is positive semidefinite and e <= 0, or when lambda_min(S_b - S_a) >= 2 e
+    sqrt(lambda_max(S_a)) + e^2 (then sqrt(n^T S_b n) >= sqrt(n^T S_a n) + e for every unit n)."""
+    e = np.linalg.norm(cen_a - cen_b, axis=-1) + rad_a - rad_b
+    d = shp_b - shp_a
+    a, b, c = d[..., 0, 0], d[..., 0, 1], d[..., 1, 1]
+    low = 0.5 * (a + c) - np.hypot(0.5 * (a - c), b)
+    need = np.where(e > 0.0, 2.0 * e * _major_std(shp_a) + e**2, 0.0)
+    return bool(np.all(low >= need - 1e-9 * np.abs(shp_b).max()))
+
+
 @dataclass(frozen=True)
 class RiskChecker:
     """A scenario's risk domains and zones (``bundle``) with the checks the searches and the
@@ -272,32 +341,51 @@ class RiskChecker:
         horizon_s: float = 600.0,
         zones: tuple[Zone, ...] | list[Zone] = (),
         zone_margin_m: float = 0.0,
+        risk: RiskModel | None = None,
     ) -> RiskChecker:
-        """Precompute the risk domains: static ones once, moving ones per step up to horizon."""
+        """Precompute the risk domains: static ones once, moving ones per step up to horizon.
+        ``thresholds``: k_i per obstacle (``RiskModel.threshold(alpha_i)``); a mixture's
+        alpha_i = ``risk.level(k_i)`` is shared among its components per step (module
+        docstring), which needs ``risk``, the model the thresholds came from."""
         if not dt_s > 0.0:
             raise ValueError(f"dt_s must be > 0, got {dt_s}")
-        static = [(o, k) for o, k in zip(obstacles, thresholds, strict=True) if o.is_static]
-        moving = [(o, k) for o, k in zip(obstacles, thresholds, strict=True) if not o.is_static]
+        pairs = list(zip(obstacles, thresholds, strict=True))
+        static = [(o, k) for o, k in pairs if o.is_static]
+        mixtures = [(o, k) for o, k in pairs if isinstance(o, MixtureObstacle)]
+        moving = [(o, k) for o, k in pairs if not (o.is_static or isinstance(o, MixtureObstacle))]
+        if mixtures and risk is None:
+            raise ValueError("mixture obstacles need the risk model their thresholds came from")
+        for o, _ in mixtures:
+            for c in o.components:
+                if abs(c.turn_rate_rps) * dt_s > np.pi:
+                    raise ValueError(
+                        f"obstacle {o.name!r}: turn rate {c.turn_rate_rps} rad/s turns more "
+                        f"than pi in a check step of {dt_s} s"
+                    )
         st_cen = np.array([o.mean for o, _ in static], dtype=float).reshape(-1, 2)
         st_shp = _shape_entries(np.array([k * o.cov for o, k in static]).reshape(-1, 2, 2))
         st_rad = np.array([o.radius for o, _ in static], dtype=float)
-        n_steps = int(np.ceil(horizon_s / dt_s)) if moving else 0
-        mv_cen = np.zeros((len(moving), n_steps, 2))
-        mv_shp = np.zeros((len(moving), n_steps, 3))
-        mv_rad = np.zeros((len(moving), n_steps))
-        if moving:
-            times = np.arange(n_steps + 1) * dt_s
-            for i, (obs, k) in enumerate(moving):
-                means, covs = obs.predict(times)
-                lo, hi = covs[:-1], covs[1:]
-                upper = np.where(
-                    _dominates(hi, lo)[:, None, None],
-                    hi,
-                    np.where(_dominates(lo, hi)[:, None, None], lo, lo + hi),
+        n_steps = int(np.ceil(horizon_s / dt_s)) if moving or mixtures else 0
+        rows = [(*step_regions(o, dt_s, n_steps), np.full(n_steps, k)) for o, k in moving]
+        for regs, ks in mixture_step_thresholds(mixtures, dt_s, n_steps, risk):
+            grown = [(cen, k[:, None, None] * upper, rad) for (cen, upper, rad), k in
+                     zip(regs, ks, strict=True)]  # fmt: skip
+            kept: list[int] = []
+            for a in range(len(grown)):
+                inside = any(_contained(*grown[a], *grown[b]) for b in kept) or any(
+                    _contained(*grown[a], *grown[b]) and not _contained(*grown[b], *grown[a])
+                    for b in range(a + 1, len(grown))
                 )
-                mv_cen[i] = 0.5 * (means[:-1] + means[1:])
-                mv_shp[i] = _shape_entries(k * upper)
-                mv_rad[i] = obs.radius + 0.5 * np.linalg.norm(means[1:] - means[:-1], axis=1)
+                if not inside:
+                    kept.append(a)
+            rows += [(regs[a][0], regs[a][1], regs[a][2], ks[a]) for a in kept]
+        mv_cen = np.zeros((len(rows), n_steps, 2))
+        mv_shp = np.zeros((len(rows), n_steps, 3))
+        mv_rad = np.zeros((len(rows), n_steps))
+        for i, (cen, upper, rad, k) in enumerate(rows):
+            mv_cen[i] = cen
+            mv_shp[i] = _shape_entries(k[:, None, None] * upper)
+            mv_rad[i] = rad
         bundle = RiskBundle(
             st_cen=np.ascontiguousarray(st_cen),
             st_shp=np.ascontiguousarray(st_shp),
@@ -308,13 +396,13 @@ class RiskChecker:
             dt_s=float(dt_s),
             zones=zone_arrays(zones, zone_margin_m),
         )
-        return cls(bundle, float(n_steps * dt_s if moving else horizon_s))
+        return cls(bundle, float(n_steps * dt_s if n_steps else horizon_s))
 
     @classmethod
     def for_scenario(cls, scenario: Scenario, dt_s: float = 0.5, horizon_s: float = 600.0):
         return cls.build(
             scenario.obstacles, scenario.thresholds, dt_s, horizon_s, scenario.zones,
-            scenario.zone_margin_m,
+            scenario.zone_margin_m, scenario.risk,
         )  # fmt: skip
 
     def edge_free(self, a: np.ndarray, b: np.ndarray, ta: float, tb: float) -> bool:

@@ -12,7 +12,11 @@ Deterministic zones (``planner.zones``) may be added:
 ``alpha`` and ``radius`` are optional (alpha defaults to delta / B, Eq. 10); ``delta`` may be
 left out when every obstacle has its alpha. ``velocity`` (m/s), ``velocity_cov``
 (m^2/s^2) and ``accel_psd`` (m^2/s^3) make the obstacle a moving constant-velocity one;
-without them it is static.
+without them it is static. A mixture of moving Gaussians (``MixtureObstacle``) is an obstacle
+with ``"mixture": {"weights": [w, ...], "components": [{"mean": .., "cov": .., "velocity": ..,
+"velocity_cov": .., "accel_psd": .., "turn_rate": ..}, ...]}`` and optional ``alpha`` and
+``radius`` beside it (the mixture's, shared by its components; ``turn_rate`` rad/s,
+counter-clockwise, makes a component's mean fly a coordinated turn).
 Every error names the field it is about.
 """
 
@@ -27,7 +31,14 @@ import numpy as np
 
 from planner.chance import RISK_MODELS, RiskModel, allocate_risk, risk_model_named
 from planner.geometry import point_distance_to_ellipse
-from planner.obstacles import ConstantVelocityObstacle, GaussianObstacle, Obstacle
+from planner.obstacles import (
+    MAX_TURN_RATE_RPS,
+    ConstantVelocityObstacle,
+    GaussianObstacle,
+    MixtureObstacle,
+    Obstacle,
+    risk_domains,
+)
 from planner.zones import Zone, zone_violation
 
 
@@ -92,6 +103,7 @@ _TOP_KEYS = {
     "risk_model",
 }  # fmt: skip
 _OBSTACLE_KEYS = {"mean", "cov", "alpha", "radius", "velocity", "velocity_cov", "accel_psd"}
+_COMPONENT_KEYS = {"mean", "cov", "velocity", "velocity_cov", "accel_psd", "turn_rate"}
 
 
 def _vector(value: object, field: str, n: int = 2) -> np.ndarray:
@@ -126,14 +138,26 @@ def _obstacle_from_dict(raw: object, i: int) -> Obstacle:
     field = f"obstacles[{i}]"
     if not isinstance(raw, dict):
         raise ScenarioError(f"{field}: expected an object, got {raw!r}")
+    if "mixture" in raw:
+        return _mixture_from_dict(raw, field)
     unknown = set(raw) - _OBSTACLE_KEYS
     if unknown:
         raise ScenarioError(f"{field}: unknown key(s) {sorted(unknown)}")
-    for key in ("mean", "cov"):
-        if key not in raw:
-            raise ScenarioError(f"{field}.{key}: missing")
-    mean = _vector(raw["mean"], f"{field}.mean")
-    cov = _matrix(raw["cov"], f"{field}.cov")
+    radius, alpha = _radius_alpha(raw, field)
+    if "velocity" not in raw:
+        for key in ("mean", "cov"):
+            if key not in raw:
+                raise ScenarioError(f"{field}.{key}: missing")
+        for key in ("velocity_cov", "accel_psd"):
+            if key in raw:
+                raise ScenarioError(f"{field}.{key}: only allowed with {field}.velocity")
+        mean = _vector(raw["mean"], f"{field}.mean")
+        cov = _matrix(raw["cov"], f"{field}.cov")
+        return GaussianObstacle(mean, cov, radius=radius, alpha=alpha, name=field)
+    return _moving_from_dict(raw, field, radius, alpha)
+
+
+def _radius_alpha(raw: dict, field: str) -> tuple[float, float | None]:
     radius = _number(raw.get("radius", 0.0), f"{field}.radius")
     if radius < 0.0:
         raise ScenarioError(f"{field}.radius: must be >= 0, got {radius}")
@@ -142,11 +166,18 @@ def _obstacle_from_dict(raw: object, i: int) -> Obstacle:
         alpha = _number(alpha, f"{field}.alpha")
         if not 0.0 < alpha < 1.0:
             raise ScenarioError(f"{field}.alpha: must lie in (0, 1), got {alpha}")
-    if "velocity" not in raw:
-        for key in ("velocity_cov", "accel_psd"):
-            if key in raw:
-                raise ScenarioError(f"{field}.{key}: only allowed with {field}.velocity")
-        return GaussianObstacle(mean, cov, radius=radius, alpha=alpha, name=field)
+    return radius, alpha
+
+
+def _moving_from_dict(
+    raw: dict, field: str, radius: float, alpha: float | None, turn: bool = False
+) -> ConstantVelocityObstacle:
+    """A constant-velocity obstacle (a mixture's component with ``turn``: it may turn)."""
+    for key in ("mean", "cov", "velocity"):
+        if key not in raw:
+            raise ScenarioError(f"{field}.{key}: missing")
+    mean = _vector(raw["mean"], f"{field}.mean")
+    cov = _matrix(raw["cov"], f"{field}.cov")
     vel = _vector(raw["velocity"], f"{field}.velocity")
     vel_cov = (
         _matrix(raw["velocity_cov"], f"{field}.velocity_cov")
@@ -156,12 +187,52 @@ def _obstacle_from_dict(raw: object, i: int) -> Obstacle:
     q = _number(raw.get("accel_psd", 0.0), f"{field}.accel_psd")
     if q < 0.0:
         raise ScenarioError(f"{field}.accel_psd: must be >= 0, got {q}")
+    omega = _number(raw.get("turn_rate", 0.0), f"{field}.turn_rate") if turn else 0.0
+    if abs(omega) > MAX_TURN_RATE_RPS:
+        raise ScenarioError(
+            f"{field}.turn_rate: must be at most {MAX_TURN_RATE_RPS} rad/s in size, got {omega}"
+        )
     state_cov = np.zeros((4, 4))
     state_cov[:2, :2] = cov
     state_cov[2:, 2:] = vel_cov
     return ConstantVelocityObstacle(
-        np.concatenate([mean, vel]), state_cov, 0.0, q, radius=radius, alpha=alpha, name=field
-    )
+        np.concatenate([mean, vel]), state_cov, 0.0, q, radius=radius, alpha=alpha, name=field,
+        turn_rate_rps=omega,
+    )  # fmt: skip
+
+
+def _mixture_from_dict(raw: dict, field: str) -> MixtureObstacle:
+    unknown = set(raw) - {"mixture", "alpha", "radius"}
+    if unknown:
+        raise ScenarioError(
+            f"{field}: unknown key(s) {sorted(unknown)} beside mixture (allowed: alpha, radius)"
+        )
+    radius, alpha = _radius_alpha(raw, field)
+    mix = raw["mixture"]
+    where = f"{field}.mixture"
+    if not isinstance(mix, dict) or set(mix) != {"weights", "components"}:
+        raise ScenarioError(f"{where}: expected {{'weights': [...], 'components': [...]}}")
+    comps = mix["components"]
+    if not isinstance(comps, list) or not comps:
+        raise ScenarioError(f"{where}.components: expected a non-empty list")
+    weights = mix["weights"]
+    if not isinstance(weights, list) or len(weights) != len(comps):
+        raise ScenarioError(
+            f"{where}.weights: expected {len(comps)} numbers (one per component), got {weights!r}"
+        )
+    w = np.array([_number(x, f"{where}.weights[{k}]") for k, x in enumerate(weights)])
+    if np.any(w <= 0.0) or abs(w.sum() - 1.0) > 1e-9:
+        raise ScenarioError(f"{where}.weights: must be > 0 and sum to 1, got {weights!r}")
+    parts = []
+    for k, c in enumerate(comps):
+        at = f"{where}.components[{k}]"
+        if not isinstance(c, dict):
+            raise ScenarioError(f"{at}: expected an object, got {c!r}")
+        bad = set(c) - _COMPONENT_KEYS
+        if bad:
+            raise ScenarioError(f"{at}: unknown key(s) {sorted(bad)}")
+        parts.append(_moving_from_dict(c, at, radius, None, turn=True))
+    return MixtureObstacle(w, tuple(parts), radius=radius, alpha=alpha, name=field)
 
 
 def build_scenario(
@@ -227,18 +298,16 @@ def build_scenario(
         b, s, g, goal_radius, obstacles, alphas, delta, zones, zone_margin_m, risk_model
     )
     at_goal = np.zeros(1) if goal_times_s is None else np.asarray(goal_times_s, float)
-    for i, (obs, k) in enumerate(zip(obstacles, scenario.thresholds, strict=True)):
+    for i, (obs, a) in enumerate(zip(obstacles, alphas, strict=True)):
         label = obs.name or f"obstacles[{i}]"
-        where = (
-            f"the risk domain of {label} (alpha = {scenario.alphas[i]:.4g}, radius = {obs.radius})"
-        )
-        mean, cov = (m[0] for m in obs.predict(np.zeros(1)))
-        if point_distance_to_ellipse(s, mean, k * cov) <= obs.radius:
+        where = f"the risk domain of {label} (alpha = {a:.4g}, radius = {obs.radius})"
+        now = risk_domains(obs, a, model, np.zeros(1))
+        if any(point_distance_to_ellipse(s, m[0], c[0]) <= obs.radius for m, c in now):
             raise ScenarioError(f"start: {s.tolist()} lies inside {where}")
-        means, covs = obs.predict(at_goal)
+        later = risk_domains(obs, a, model, at_goal)
         if all(
-            point_distance_to_ellipse(g, m, k * c) <= obs.radius
-            for m, c in zip(means, covs, strict=True)
+            any(point_distance_to_ellipse(g, m[j], c[j]) <= obs.radius for m, c in later)
+            for j in range(len(at_goal))
         ):
             when = "" if goal_times_s is None else (
                 f" at every time the vehicle could get there ({at_goal[0]:.0f}-{at_goal[-1]:.0f} s)"

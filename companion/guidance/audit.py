@@ -23,7 +23,10 @@ audit re-derives, from those records and independently of the code that decided 
    instant (the ellipse (mu(t), k Sigma(t)), ``planner.geometry``'s exact point-ellipse
    distance, more than the radius away) and against the zones (``planner.zones``). The exact
    check's step regions contain every instant's domain, so a route it passes passes this one:
-   a failure here alone is a fault in the checker.
+   a failure here alone is a fault in the checker. A mixture obstacle's domains are its
+   components', each at the level the check gave it for the step that holds the instant
+   (``planner.risk.mixture_step_thresholds``, which shares alpha_i with ``planner.chance``'s
+   ``mixture_levels``).
 
 An upload that fails any of them is reported with the leg, the time and the obstacle (or
 zone). "upload_refused" events (the runner's guard: a check that did not pass is never sent)
@@ -58,8 +61,8 @@ from companion.mavlink.mission_items import (
 )
 from planner.chance import allocate_risk, risk_model_named
 from planner.geometry import point_ellipse_distance
-from planner.obstacles import Obstacle
-from planner.risk import RiskChecker
+from planner.obstacles import MixtureObstacle, Obstacle
+from planner.risk import RiskChecker, mixture_step_thresholds
 from planner.scenario import ScenarioError, zone_from_dict
 from planner.zones import point_in_zones, zone_arrays, zone_violation
 
@@ -513,7 +516,9 @@ def _timing(u: _Upload) -> list[Finding]:
 
 def _checker(u: _Upload, obstacles: tuple, ks: np.ndarray, zones: tuple = ()) -> RiskChecker:
     horizon = float(u.times[-1]) + 2.0 * u.dt_s
-    return RiskChecker.build(obstacles, ks, u.dt_s, horizon, zones, u.margin_m)
+    return RiskChecker.build(
+        obstacles, ks, u.dt_s, horizon, zones, u.margin_m, risk_model_named(u.model)
+    )
 
 
 def _exact(u: _Upload, ks: np.ndarray) -> list[Finding]:
@@ -567,6 +572,46 @@ def _exact(u: _Upload, ks: np.ndarray) -> list[Finding]:
     return [Finding("exact", "the leg fails the check", leg, u.epoch_s + ta)]
 
 
+def _instant_domains(
+    u: _Upload, o: Obstacle, k: float, ts: np.ndarray
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Means (T, 2) and shapes k Sigma(t) (T, 2, 2) of the obstacle's domains at the instants
+    ``ts``: one for a Gaussian; a mixture's components at the levels of the check steps that
+    hold the instants (module docstring, 3)."""
+    if not isinstance(o, MixtureObstacle):
+        means, covs = o.predict(ts)
+        return [(means, k * covs)]
+    n_steps = int(math.ceil((float(u.times[-1]) + 2.0 * u.dt_s) / u.dt_s))
+    ((_, step_ks),) = mixture_step_thresholds([(o, k)], u.dt_s, n_steps, risk_model_named(u.model))
+    step = np.clip((ts / u.dt_s).astype(int), 0, n_steps - 1)
+    out = []
+    for comp, kc in zip(o.components, step_ks, strict=True):
+        means, covs = comp.predict(ts)
+        out.append((means, kc[step][:, None, None] * covs))
+    return out
+
+
+def _first_inside(
+    u: _Upload, o: Obstacle, xs, ts, legs, means: np.ndarray, shape: np.ndarray
+) -> Finding | None:
+    """The first sampled point within the radius of the domain (means, shape), as a finding."""
+    for j in range(len(ts)):
+        d = point_ellipse_distance(
+            xs[j, 0], xs[j, 1], means[j, 0], means[j, 1], shape[j, 0, 0], shape[j, 0, 1],
+            shape[j, 1, 1],
+        )  # fmt: skip
+        if d <= o.radius:
+            return Finding(
+                "dense",
+                f"the route's point ({xs[j, 0]:.1f}, {xs[j, 1]:.1f}) m is {d:.1f} m from the "
+                f"risk domain, radius {o.radius:g} m",
+                int(legs[j]),
+                u.epoch_s + ts[j],
+                o.name or "an unnamed obstacle",
+            )
+    return None
+
+
 def _dense(u: _Upload, ks: np.ndarray) -> tuple[list[Finding], int]:
     """Every sampled instant's point outside every obstacle's grown risk domain at that
     instant, and inside the airspace (module docstring, 3); the earliest failure of each
@@ -580,30 +625,10 @@ def _dense(u: _Upload, ks: np.ndarray) -> tuple[list[Finding], int]:
     legs = np.clip(np.searchsorted(u.times, ts, side="right") - 1, 0, len(u.points) - 2)
     findings = []
     for o, k in zip(u.obstacles, ks, strict=True):
-        means, covs = o.predict(ts)
-        shape = k * covs
-        for j in range(len(ts)):
-            d = point_ellipse_distance(
-                xs[j, 0],
-                xs[j, 1],
-                means[j, 0],
-                means[j, 1],
-                shape[j, 0, 0],
-                shape[j, 0, 1],
-                shape[j, 1, 1],
-            )
-            if d <= o.radius:
-                findings.append(
-                    Finding(
-                        "dense",
-                        f"the route's point ({xs[j, 0]:.1f}, "
-                        f"{xs[j, 1]:.1f}) m is {d:.1f} m from the risk domain, "
-                        f"radius {o.radius:g} m",
-                        int(legs[j]),
-                        u.epoch_s + ts[j],
-                        o.name or "an unnamed obstacle",
-                    )
-                )
+        for means, shape in _instant_domains(u, o, k, ts):
+            found = _first_inside(u, o, xs, ts, legs, means, shape)
+            if found is not None:
+                findings.append(found)
                 break
     if u.zones:
         arrays = zone_arrays(u.zones, u.margin_m)

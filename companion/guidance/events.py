@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from planner.obstacles import ConstantVelocityObstacle, Obstacle
+from planner.obstacles import ConstantVelocityObstacle, MixtureObstacle, Obstacle
 
 
 class EventLog:
@@ -43,14 +43,17 @@ class EventRecordError(ValueError):
     """A record of the event log that cannot be read back; the message names where."""
 
 
-OBSTACLE_TYPES = ("constant_velocity",)
+OBSTACLE_TYPES = ("constant_velocity", "mixture")
 """The obstacle kinds an event log records (``obstacle_record``'s "type"). A new kind is one
 more branch in ``obstacle_record`` and in ``obstacle_from_record``."""
 
 # A constant-velocity obstacle's fields, as its record keeps them (every one: exact rebuild).
 _CV_FIELDS = ("name", "state", "state_cov", "t0_s", "accel_psd", "manoeuvre_sigma_mps",
-              "manoeuvre_tau_s", "cov_cap_s", "mean_stop_s", "radius", "alpha")  # fmt: skip
+              "manoeuvre_tau_s", "cov_cap_s", "mean_stop_s", "radius", "alpha",
+              "turn_rate_rps")  # fmt: skip
 _CV_REQUIRED = ("state", "state_cov", "t0_s")
+# A mixture's: its own fields, and each component's record (constant-velocity ones).
+_MIX_FIELDS = ("name", "weights", "radius", "alpha", "components")
 
 
 def obstacle_records(obstacles: list) -> list[dict]:
@@ -63,6 +66,15 @@ def obstacle_record(o: Obstacle) -> dict:
     """One obstacle as the event log keeps it; "type" says which kind (``OBSTACLE_TYPES``)."""
     if isinstance(o, ConstantVelocityObstacle):
         return {"type": "constant_velocity", **{k: getattr(o, k) for k in _CV_FIELDS}}
+    if isinstance(o, MixtureObstacle):
+        return {
+            "type": "mixture",
+            "name": o.name,
+            "weights": o.weights,
+            "radius": o.radius,
+            "alpha": o.alpha,
+            "components": [obstacle_record(c) for c in o.components],
+        }
     raise TypeError(f"no event record for obstacles of type {type(o).__name__}")
 
 
@@ -83,6 +95,27 @@ def obstacle_from_record(rec: dict, where: str = "obstacle") -> Obstacle:
             kw["state"] = np.asarray(kw["state"], float)
             kw["state_cov"] = np.asarray(kw["state_cov"], float)
             return ConstantVelocityObstacle(**kw)
+        except (TypeError, ValueError) as exc:
+            raise EventRecordError(f"{where}: {exc}") from None
+    if kind == "mixture":
+        missing = [k for k in ("weights", "components") if k not in rec]
+        unknown = sorted(set(rec) - {"type", *_MIX_FIELDS})
+        if missing or unknown:
+            raise EventRecordError(f"{where}: missing field(s) {missing}, unknown {unknown}")
+        comps = rec["components"]
+        if not isinstance(comps, list):
+            raise EventRecordError(f"{where}.components: expected a list")
+        parts = []
+        for k, c in enumerate(comps):
+            part = obstacle_from_record(c, f"{where}.components[{k}]")
+            if not isinstance(part, ConstantVelocityObstacle):
+                raise EventRecordError(f"{where}.components[{k}]: not a constant-velocity one")
+            parts.append(part)
+        try:
+            return MixtureObstacle(
+                np.asarray(rec["weights"], float), tuple(parts), rec.get("radius"),
+                rec.get("alpha"), rec.get("name", ""),
+            )  # fmt: skip
         except (TypeError, ValueError) as exc:
             raise EventRecordError(f"{where}: {exc}") from None
     raise EventRecordError(

@@ -19,7 +19,7 @@ from scipy.stats import norm
 from companion.airspace import Airspace
 from companion.config import PlanningConfig
 from planner.chance import RiskModel, allocate_risk
-from planner.obstacles import ConstantVelocityObstacle
+from planner.obstacles import ConstantVelocityObstacle, MixtureObstacle
 from planner.risk import RiskChecker
 from planner.rrt import PlannerConfig, plan_alternatives
 from planner.scenario import ScenarioError, build_scenario
@@ -57,7 +57,7 @@ class CheckedRoute:
 
     points_enu_m: np.ndarray
     times_s: np.ndarray
-    obstacles: tuple[ConstantVelocityObstacle, ...]
+    obstacles: tuple[ConstantVelocityObstacle | MixtureObstacle, ...]
     risk_delta: float
     risk_model: str
     dt_s: float
@@ -197,8 +197,9 @@ def check_route(
     horizon = float(times_s[-1]) + 2.0 * cfg.check_dt_s
     thresholds = thresholds_for(obstacles, cfg.risk_delta, cfg.risk)
     checker = RiskChecker.build(
-        obstacles, thresholds, cfg.check_dt_s, horizon, airspace.zones, airspace.check_margin_m
-    )
+        obstacles, thresholds, cfg.check_dt_s, horizon, airspace.zones, airspace.check_margin_m,
+        cfg.risk,
+    )  # fmt: skip
     free, leg = checker.path_free(pts, times_s)
     risk = risk_bound(pts, times_s, obstacles, cfg.check_dt_s)
     return RouteCheck(free, leg, risk, len(obstacles), route)
@@ -212,8 +213,9 @@ def risk_bound(points: np.ndarray, times_s: np.ndarray, obstacles: list, dt_s: f
     m sqrt(n^T Sigma n) beyond the mean in n, and a point within r of x lies at least
     m - r / sigma_min of those sigmas beyond it, so P(|X - x| <= r) <= Q(m - r / sigma_min),
     Q the standard normal tail (planner/chance.py's half-plane argument; it is below Eq. 7's
-    exp(-(m - r / sigma_min)^2 / 2), whichever model planned the route). The bound sums each
-    intruder's worst step.
+    exp(-(m - r / sigma_min)^2 / 2), whichever model planned the route). A mixture's bound at
+    a step is sum_k w_k of its components' (planner/chance.py). The bound sums each intruder's
+    worst step.
     """
     if not obstacles or len(points) < 2:
         return 0.0
@@ -224,13 +226,23 @@ def risk_bound(points: np.ndarray, times_s: np.ndarray, obstacles: list, dt_s: f
     )
     total = 0.0
     for obs in obstacles:
-        means, covs = obs.predict(ts)
-        d = xs - means
-        m = np.sqrt(np.einsum("ni,nij,nj->n", d, np.linalg.inv(covs), d))
-        sigma_min = np.sqrt(np.linalg.eigvalsh(covs)[:, 0])
-        reach = m - obs.radius / sigma_min  # negative: x within r of the mean's region
-        total += float(norm.sf(reach).max())
+        parts = (
+            zip(obs.weights, obs.components, strict=True)
+            if isinstance(obs, MixtureObstacle)
+            else [(1.0, obs)]
+        )
+        total += float(sum(w * _gaussian_bound(xs, ts, c) for w, c in parts).max())
     return min(total, 1.0)
+
+
+def _gaussian_bound(xs: np.ndarray, ts: np.ndarray, obs: ConstantVelocityObstacle) -> np.ndarray:
+    """Per sampled step, the bound Q(m - r / sigma_min) of ``risk_bound`` for one Gaussian."""
+    means, covs = obs.predict(ts)
+    d = xs - means
+    m = np.sqrt(np.einsum("ni,nij,nj->n", d, np.linalg.inv(covs), d))
+    sigma_min = np.sqrt(np.linalg.eigvalsh(covs)[:, 0])
+    reach = m - obs.radius / sigma_min  # negative: x within r of the mean's region
+    return norm.sf(reach)
 
 
 def along_route(points_enu_m: np.ndarray, distance_m: float) -> tuple[np.ndarray, int]:
