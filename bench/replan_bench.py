@@ -5,12 +5,16 @@
    logs it: ``report_to_ack_ms``, timed from the first report accepted since the last check that
    passed, so it is never shorter than the true figure). The sim flies a 3 km route with 12
    harmless intruders and 8 conflicting ones that appear one after another (20 in all);
-   ``--runs`` flights with different random seeds pool their samples.
+   ``--runs`` flights with different random seeds pool their samples. ``--mixtures on off``
+   flies each seed with the tracker's straight-and-turning mixtures (``tracking.mixture``) and
+   without, in turn; ``--circling`` makes the harmless intruders circle (6 deg/s), so that
+   with mixtures on they are mixture obstacles.
 2. Upload of a 30-item mission: ccrrt's mission client next to the plain pymavlink test client
    (sitl_tests/mav_client.py) in the same run.
 
     python bench/replan_bench.py [--speedup 5] [--runs 6] [--seed 0] [--uploads 30] [--events FILE]
-                                 [--risk-models halfplane ellipse]
+                                 [--risk-models halfplane ellipse] [--mixtures on off]
+                                 [--circling]
 """
 
 from __future__ import annotations
@@ -46,8 +50,9 @@ TAKEOFF_S = 14.0
 PREDICT_Q = 0.05
 
 
-def traffic(n_benign: int = 12, n_conflict: int = 8) -> dict:
-    """Harmless intruders far to the sides; conflicting ones that appear ahead of the vehicle."""
+def traffic(n_benign: int = 12, n_conflict: int = 8, circling: bool = False) -> dict:
+    """Harmless intruders far to the sides (``circling``: in left turns of 6 deg/s, 76 m
+    radius); conflicting ones that appear ahead of the vehicle."""
     intruders = []
     for k in range(n_benign):
         side = 1.0 if k % 2 else -1.0
@@ -60,6 +65,11 @@ def traffic(n_benign: int = 12, n_conflict: int = 8) -> dict:
                 "vel_enu_mps": [0.0, 8.0, 0.0],
                 "rate_hz": 1.0,
                 "pos_noise_m": 5.0,
+                **(
+                    {"turns": [{"t_s": 0.0, "rate_dps": 6.0, "duration_s": 1e6}]}
+                    if circling
+                    else {}
+                ),
             }
         )
     for k in range(n_conflict):
@@ -86,9 +96,15 @@ def traffic(n_benign: int = 12, n_conflict: int = 8) -> dict:
 
 
 def replan_latencies(
-    speedup: float, workdir: Path, seed: int, risk_model: str, events_file: str | None = None
+    speedup: float,
+    workdir: Path,
+    seed: int,
+    risk_model: str,
+    events_file: str | None = None,
+    mixture: bool = False,
+    circling: bool = False,
 ) -> tuple[list[float], dict]:
-    (workdir / "traffic.json").write_text(json.dumps(traffic()))
+    (workdir / "traffic.json").write_text(json.dumps(traffic(circling=circling)))
     home = ",".join(str(x) for x in DEFAULT_HOME)
     sim, port = start_sim(
         [
@@ -110,7 +126,7 @@ def replan_latencies(
         cfg = replace(
             cfg,
             link=replace(cfg.link, connect=f"udpout:127.0.0.1:{port}"),
-            tracking=replace(cfg.tracking, predict_accel_psd_m2ps3=PREDICT_Q),
+            tracking=replace(cfg.tracking, predict_accel_psd_m2ps3=PREDICT_Q, mixture=mixture),
             loop=replace(cfg.loop, fly=True, max_duration_s=600.0 / speedup + 20),
             planning=replace(cfg.planning, seed=1000 * seed, risk_model=risk_model),
         )
@@ -123,7 +139,13 @@ def replan_latencies(
     finally:
         sim.stop()
     replans = [e for e in events if e["event"] == "replan"]
+    mixtures = [
+        sum(o.get("type") == "mixture" for o in e["obstacles_used"])
+        for e in events
+        if e["event"] == "plan" and "obstacles_used" in e
+    ]
     info = {
+        "mixture_obstacles_per_plan": max(mixtures, default=0),
         "replans": stats.replans,
         "reached_goal": stats.reached_goal,
         "no_path": stats.no_path,
@@ -180,6 +202,13 @@ def main() -> int:
                    default=[PlanningConfig.risk_model],
                    help="planning.risk_model; several: each run flown with each, in turn, "
                         "so the figures are side by side on the same machine load")  # fmt: skip
+    p.add_argument("--mixtures", nargs="+", choices=("off", "on"), default=["off"],
+                   help="tracking.mixture; both: each run flown with each, in turn")  # fmt: skip
+    p.add_argument(
+        "--circling",
+        action="store_true",
+        help="the harmless intruders circle (mixture obstacles with mixtures on)",
+    )
     args = p.parse_args()
     import logging
 
@@ -192,19 +221,22 @@ def main() -> int:
             f"{statistics.median(ref):.1f} ms, p95 {_p(ref, 95):.1f} ms | ratio "
             f"{statistics.median(ours) / statistics.median(ref):.2f} (target < 100 ms)"
         )
-    lat: dict[str, list[tuple[float, int]]] = {m: [] for m in args.risk_models}
+    flown = [(m, x) for m in args.risk_models for x in args.mixtures]
+    lat: dict[str, list[tuple[float, int]]] = {f"{m}, mixtures {x}": [] for m, x in flown}
     for run in range(args.runs):
-        for model in args.risk_models:
+        for model, mix in flown:
+            label = f"{model}, mixtures {mix}"
             with tempfile.TemporaryDirectory() as tmp:
                 events = args.events
-                if events and len(args.risk_models) > 1:
-                    events = f"{events}.{model}"
+                if events and len(flown) > 1:
+                    events = f"{events}.{model}.{mix}"
                 run_lat, info = replan_latencies(
-                    args.speedup, Path(tmp), args.seed + run, model, events
-                )
-            lat[model] += run_lat
+                    args.speedup, Path(tmp), args.seed + run, model, events, mix == "on",
+                    args.circling,
+                )  # fmt: skip
+            lat[label] += run_lat
             samples = [(round(x), a) for x, a in run_lat]
-            print(f"  run {run} ({model}): samples (ms, attempts) {samples}  {info}")
+            print(f"  run {run} ({label}): samples (ms, attempts) {samples}  {info}")
     print(
         f"replan latency, report -> MISSION_ACK, 20 intruders, speedup {args.speedup:g}, "
         f"{args.runs} runs, planning budget {CompanionConfig().planning.time_budget_s:g} s "

@@ -447,6 +447,19 @@ class TrackingConfig:
     """The speed bound (m/s, ``tracking.speed_bound_mps``: estimate plus two sigma) below which
     a track may be taken to hover: one whose velocity is not known yet (position-only reports)
     is "indistinguishable from zero" without being slow."""
+    mixture: bool = False
+    """Predict a track that has been turning steadily as a mixture (companion/traffic/turns.py):
+    along the arc of its estimated turn rate with weight ``mixture_turn_weight`` and a smaller
+    allowance, and straight otherwise; the planner shares each obstacle's alpha among the two
+    (planner/chance.py). Off: one Gaussian per track (README, "Mixture predictions": measured
+    on the real recordings)."""
+    mixture_turn_weight: float = setting(0.8, gt=0, lt=1, unit="probability")
+    mixture_turn_sigma_fraction: float = setting(0.5, gt=0, le=1, unit="fraction")
+    """The turning component's manoeuvre allowance, as a fraction of the kind's."""
+    mixture_min_turn_rate_rps: float = setting(0.05, ge=0)
+    """A track turns (gets the mixture) when its heading has changed at least this fast over
+    the last ``mixture_window_s`` (least-squares slope of its velocity estimates' heading)."""
+    mixture_window_s: float = setting(10.0, gt=0)
     set_aside_prob: float = setting(1e-4, ge=0, lt=1, unit="probability")
     """An intruder whose probability of being inside the ownship's altitude band (widened by
     vertical_margin_m) stays below this over the planning horizon is set aside (not an obstacle)."""

@@ -38,13 +38,14 @@ from every component's domain bounds P(|x - X| <= r) by sum_k w_k alpha_k <= alp
 obstacle's share of Delta, as for a single Gaussian, so Eq. 11 and the guarantee below are
 unchanged. The levels may differ from one instant to the next (the bound is per instant): the
 checker (``planner.risk``) chooses them per check step, for every instant of the step.
-``mixture_levels`` chooses them so that the domains are small: every component's domain gets
-the same physical size R along its major axis, alpha_k = tail(R / s_k) with s_k the
-component's largest position std and tail the model's one-dimensional tail (tail(z) =
-``level(z^2)``: exp(-z^2 / 2) for the chi-square ellipse, Phi(-z) for the half-plane), R solved
-by bisection for sum_k w_k tail(R / s_k) = alpha_i. A component whose spread is small next to
-R gets a small domain of a tiny level; one whose weight is small gets a large level. Every
-alpha_k lies below the model's alpha limit (tail(z) < tail(0) = alpha_limit for R > 0).
+``mixture_levels`` chooses them so that the domains are small: alpha_k = alpha_i a_k / (w_k
+sum_j a_j), with a_k = sqrt(det Sigma_k) the component's spread. For the chi-square ellipse
+this is the exact minimiser of the domains' total area sum_k pi k_k a_k under sum_k w_k alpha_k
+= alpha_i (Lagrange: k_k = -2 ln alpha_k, so d(area)/d(alpha_k) = -2 pi a_k / alpha_k must be
+proportional to w_k); for the half-plane it is a valid allocation, not the exact optimum. A
+component of small weight or large spread gets a large level, one of small spread a small
+level at little cost in area. A level at or above the model's alpha limit is capped just
+below it (capping only lowers the sum) and what it frees is shared among the others again.
 
 The guarantee for a companion that replans (ccrrt's statement; the README's "The guarantee").
 A route is a timed path x(t) (planner/timing.py: a speed on each leg, a hover at a vertex),
@@ -206,77 +207,77 @@ def allocate_risk(delta: float | None, per_obstacle: Sequence[float | None]) -> 
     return np.array([share if a is None else a for a in per_obstacle], dtype=float)
 
 
-_BISECTIONS = 32  # on log R (a bracket of ratio <= 1e8): R to 5e-9 of itself
-
-
 def mixture_levels(
-    alpha: float | np.ndarray, weights: np.ndarray, stds: np.ndarray, model: RiskModel
+    alpha: float | np.ndarray, weights: np.ndarray, spreads: np.ndarray, model: RiskModel
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-component levels alpha_k and thresholds k_k of a mixture obstacle at level ``alpha``
-    (module docstring): equal physical size R of every domain, sum_k w_k alpha_k <= alpha.
+    (module docstring): alpha_k = alpha a_k / (w_k sum_j a_j), so sum_k w_k alpha_k = alpha,
+    each capped just below the model's alpha limit with what capping frees shared again.
 
-    ``stds`` (K,) or (K, J): each component's largest position std (m), per check step or
-    instant j; each column is allocated on its own, with ``weights`` (K,) or (K, J) (each
-    column's sum 1; a zero weight pads a column of fewer components: its component's level
-    does not count) and ``alpha`` one level or (J,). Returns (alpha_k, k_k) shaped like
-    ``stds``, k_k = (R / s_k)^2 = ``model.threshold(alpha_k)``. Vectorised over the columns
-    (several obstacles' steps may be allocated in one call)."""
-    s = np.asarray(stds, dtype=float)
-    flat = s.reshape(s.shape[0], -1)
-    n_cols = flat.shape[1]
-    w = np.broadcast_to(np.asarray(weights, dtype=float).reshape(s.shape[0], -1), flat.shape)
-    level = np.broadcast_to(np.asarray(alpha, dtype=float).reshape(-1), (n_cols,))
-    if not model.admits(level):
+    ``spreads`` (K,) or (K, J): each component's a_k = sqrt(det Sigma_k) (m^2), per check step
+    or instant j; each column is allocated on its own, with ``weights`` (K,) or (K, J) (each
+    column's sum 1; a zero weight pads a column of fewer components: its level is 0 and
+    counts for nothing) and ``alpha`` one level or (J,). Returns (alpha_k, k_k) shaped like
+    ``spreads``, k_k = ``model.threshold(alpha_k)`` (0 where the weight is 0). Closed form,
+    vectorised over the columns (several obstacles' steps may be allocated in one call), and
+    each run of equal columns allocated once."""
+    a = np.asarray(spreads, dtype=float)
+    flat = a.reshape(a.shape[0], -1)
+    given_w = np.asarray(weights, dtype=float).reshape(a.shape[0], -1)
+    given_alpha = np.asarray(alpha, dtype=float).reshape(-1)
+    if not model.admits(given_alpha):
         raise ValueError(
             f"alpha must lie in (0, {model.alpha_limit:g}) for the {model.label} model, got {alpha}"
         )
-    if np.any(~np.isfinite(flat) | (flat <= 0.0)):
-        raise ValueError(f"stds must be finite and > 0, got {stds!r}")
-    if np.any(w < 0.0) or np.any(np.abs(w.sum(axis=0) - 1.0) > 1e-9):
+    if not np.all(flat > 0.0) or not np.all(np.isfinite(flat)):  # NaN fails the first
+        raise ValueError(f"spreads must be finite and > 0, got {spreads!r}")
+    if np.any(given_w < 0.0) or np.any(np.abs(given_w.sum(axis=0) - 1.0) > 1e-9):
         raise ValueError(f"weights must be >= 0 and sum to 1 per column, got {weights!r}")
-    if s.shape[0] == 1:  # one component: its level is the obstacle's
-        return level.reshape(s.shape).copy(), model.threshold(level).reshape(s.shape)
-    # Solve for R on the stds rounded up to 1 % steps, once per run of equal columns (beyond
-    # the covariance cap every step's stds are the same). A larger std only lowers a
-    # component's tail at the same R, so the sum at the true stds stays within alpha, and R is
-    # at most 1 % larger than the exact solution's.
-    code = np.ceil(np.log(flat) / _ROUND)
-    new = np.ones(n_cols, dtype=bool)
-    new[1:] = (
-        np.any(code[:, 1:] != code[:, :-1], axis=0)
-        | np.any(w[:, 1:] != w[:, :-1], axis=0)
-        | (level[1:] != level[:-1])
-    )
+    w = np.broadcast_to(given_w, flat.shape)
+    level = np.broadcast_to(given_alpha, (flat.shape[1],))
+    # Once per run of equal columns (beyond the covariance cap every step's are the same).
+    new = np.ones(flat.shape[1], dtype=bool)
+    new[1:] = np.any(flat[:, 1:] != flat[:, :-1], axis=0)
+    if given_w.shape[1] > 1:
+        new[1:] |= np.any(w[:, 1:] != w[:, :-1], axis=0)
+    if given_alpha.size > 1:
+        new[1:] |= level[1:] != level[:-1]
     first = np.flatnonzero(new)
-    run = np.cumsum(new) - 1
-    size = _equal_size(level[first], w[:, first], np.exp(code[:, first] * _ROUND), model)
-    k = (size[run] / flat) ** 2
-    return model.level(k).reshape(s.shape), k.reshape(s.shape)
+    lengths = np.diff(np.append(first, flat.shape[1]))
+    levels, ks = _area_levels(level[first], w[:, first], flat[:, first], model)
+    return (
+        np.repeat(levels, lengths, axis=1).reshape(a.shape),
+        np.repeat(ks, lengths, axis=1).reshape(a.shape),
+    )
 
 
-_ROUND = np.log(1.01)
-
-
-def _equal_size(alpha: np.ndarray, w: np.ndarray, s: np.ndarray, model: RiskModel) -> np.ndarray:
-    """The size R (J,) of every component's domain with sum_k w_kj tail(R / s_kj) <= alpha_j,
-    for stds s (K, J): a bisection on log R, kept feasible at its upper end (returned)."""
-    z = np.sqrt(model.threshold(alpha))  # tail(z) = alpha: R = s_max z makes every term <= alpha
-
-    def excess(r: np.ndarray) -> np.ndarray:
-        return np.einsum("kj,kj->j", w, model.level((r / s) ** 2)) - alpha
-
-    lo = np.log(s.min(axis=0) * z * 1e-6)
-    hi = np.log(s.max(axis=0) * z)
-    bad = excess(np.exp(hi)) > 0.0  # rounding in tail(z): widen until the sum is within alpha
-    while np.any(bad):
-        hi[bad] += 1e-9
-        bad = excess(np.exp(hi)) > 0.0
-    for _ in range(_BISECTIONS):
-        mid = 0.5 * (lo + hi)
-        over = excess(np.exp(mid)) > 0.0
-        lo = np.where(over, mid, lo)
-        hi = np.where(over, hi, mid)
-    return np.exp(hi)
+def _area_levels(
+    level: np.ndarray, w: np.ndarray, a: np.ndarray, model: RiskModel
+) -> tuple[np.ndarray, np.ndarray]:
+    """``mixture_levels`` on distinct columns: levels and thresholds (K, J)."""
+    cap = model.alpha_limit * (1.0 - 1e-9)
+    used = w > 0.0
+    capped = np.zeros(a.shape, dtype=bool)
+    levels = np.zeros(a.shape)
+    # 1 - 1e-12: rounding never takes sum_k w_k alpha_k above alpha.
+    target = level * (1.0 - 1e-12)
+    for _ in range(a.shape[0]):  # each pass caps at least one more, or settles
+        free = used & ~capped
+        budget = target - np.sum(np.where(capped, w * cap, 0.0), axis=0)
+        total = np.sum(np.where(free, a, 0.0), axis=0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            share = np.where(free, budget * a / (np.where(free, w, 1.0) * total), 0.0)
+        levels = np.where(capped, cap, share)
+        over = free & (levels >= cap)
+        if not over.any():
+            break
+        capped |= over
+    levels = np.where(used, np.minimum(levels, cap), 0.0)
+    alone = used & (used.sum(axis=0) == 1)  # one component: its level is the obstacle's
+    levels = np.where(alone, level, levels)
+    ks = np.zeros(a.shape)
+    ks[used] = model.threshold(levels[used])
+    return levels, ks
 
 
 def mahalanobis_sq(x: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:

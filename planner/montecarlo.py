@@ -375,10 +375,9 @@ def monte_carlo_risk(
                 hit = _static_hits(x, obs.mean, path, float(obs.radius))
                 if obs.radius > 0.0:  # a point obstacle is never within 0 of a point
                     drawn[i] = x
-            elif isinstance(obs, MixtureObstacle):
-                hit, counts = _mixture_hits(obs, n, path, times_s, dt_s, rngs[i])
             else:
-                hit, counts = _moving_hits(obs, n, path, times_s, dt_s, rngs[i])
+                draw = _mixture_hits if isinstance(obs, MixtureObstacle) else _moving_hits
+                hit, counts = draw(obs, n, path, times_s, dt_s, rngs[i])
                 step_counts[i] = counts if step_counts[i] is None else step_counts[i] + counts
             hits_per[i] += hit.sum()
             any_hit |= hit

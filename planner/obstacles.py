@@ -200,12 +200,18 @@ class ConstantVelocityObstacle:
         dt = np.maximum(t - self.t0_s, 0.0)
         if self.cov_cap_s is not None:
             dt = np.maximum(np.minimum(t, self.cov_cap_s) - self.t0_s, 0.0)
+        # Beyond the cap (or before t0_s) many times share one dt: each distinct dt once (the
+        # checker asks for thousands of steps, of which the first T_c / dt_s differ).
+        rows = None
+        if len(dt) > 64:
+            dt, rows = np.unique(dt, return_inverse=True)
         ppp, ppv, pvv = self._p
         d = dt[:, None, None]
         noise = self.accel_psd * dt**3 / 3.0
         noise = noise + manoeuvre_variance(dt, self.manoeuvre_sigma_mps, self.manoeuvre_tau_s)
         covs = ppp + d * (ppv + ppv.T) + d**2 * pvv + noise[:, None, None] * np.eye(2)
-        return means, 0.5 * (covs + np.transpose(covs, (0, 2, 1)))
+        covs = 0.5 * (covs + np.transpose(covs, (0, 2, 1)))
+        return means, covs if rows is None else covs[rows.reshape(-1)]
 
     def mean_positions(self, times_s: np.ndarray) -> np.ndarray:
         """Means (T, 2) of position at planner times ``times_s`` (1-D): straight at the
@@ -314,13 +320,13 @@ def risk_domains(
     """The risk domains of ``obs`` at level ``alpha`` at the instants ``times_s``: per domain,
     means (T, 2) and shapes k Sigma (T, 2, 2) (ENU m), each to be kept ``obs.radius`` from.
     One for a Gaussian; one per component for a mixture, its level shared at each instant
-    (``planner.chance.mixture_levels``, with the instant's stds). For start and goal tests and
-    plots; the checker allocates per check step (``planner.risk``)."""
+    (``planner.chance.mixture_levels``, with the instant's spreads sqrt(det Sigma_k)). For
+    start and goal tests and plots; the checker allocates per check step (``planner.risk``)."""
     t = np.atleast_1d(np.asarray(times_s, dtype=float))
     if not isinstance(obs, MixtureObstacle):
         means, covs = obs.predict(t)
         return [(means, model.threshold(alpha) * covs)]
     parts = [c.predict(t) for c in obs.components]
-    stds = np.array([np.sqrt(np.linalg.eigvalsh(c)[:, -1]) for _, c in parts])
-    _, ks = mixture_levels(alpha, obs.weights, stds, model)
+    spreads = np.array([np.sqrt(np.maximum(np.linalg.det(c), 1e-24)) for _, c in parts])
+    _, ks = mixture_levels(alpha, obs.weights, spreads, model)
     return [(m, k[:, None, None] * c) for (m, c), k in zip(parts, ks, strict=True)]

@@ -26,7 +26,7 @@ This is the discrete-time constraint of Eq. 5 made continuous at the cost of a s
 
 Mixture obstacles (``planner.obstacles.MixtureObstacle``): each component is a moving domain of
 its own, at a level that may change from step to step (``mixture_step_thresholds``: the
-obstacle's alpha_i shared by ``planner.chance.mixture_levels`` at the step's stds, so that
+obstacle's alpha_i shared by ``planner.chance.mixture_levels`` at the step's spreads, so that
 sum_k w_k alpha_k <= alpha_i at every instant of the step). A component whose grown step
 region lies inside another's at every step is left out (``_contained``): a motion clear of
 the other is clear of it. The searches see only more moving domains.
@@ -274,6 +274,13 @@ def step_regions(obs: Obstacle, dt_s: float, n_steps: int) -> tuple[np.ndarray, 
     return centres, upper, radii
 
 
+def spread(shapes: np.ndarray) -> np.ndarray:
+    """sqrt(det) of each 2x2 matrix (..., 2, 2): a Gaussian's spread (m^2 for a covariance),
+    as ``planner.chance.mixture_levels`` takes it."""
+    det = shapes[..., 0, 0] * shapes[..., 1, 1] - shapes[..., 0, 1] * shapes[..., 1, 0]
+    return np.sqrt(np.maximum(det, 0.0))
+
+
 def _major_std(shapes: np.ndarray) -> np.ndarray:
     """sqrt of the largest eigenvalue of each 2x2 symmetric matrix (..., 2, 2), closed form."""
     a, b, c = shapes[..., 0, 0], shapes[..., 0, 1], shapes[..., 1, 1]
@@ -285,21 +292,21 @@ def mixture_step_thresholds(
 ) -> list[tuple[tuple[np.ndarray, ...], np.ndarray]]:
     """Per mixture (obstacle, its threshold k_i, so alpha_i = ``risk.level(k_i)``): each
     component's ``step_regions`` and its thresholds (K, J) per step, from one vectorised
-    ``mixture_levels`` over every mixture's steps, with the step's major stds."""
+    ``mixture_levels`` over every mixture's steps, with the spreads of the step's shapes."""
     if not mixtures:
         return []
     regions = [[step_regions(c, dt_s, n_steps) for c in m.components] for m, _ in mixtures]
     width = max(len(m.components) for m, _ in mixtures)
-    stds = np.ones((width, len(mixtures), n_steps))
+    spreads = np.ones((width, len(mixtures), n_steps))
     weights = np.zeros((width, len(mixtures), n_steps))
     alphas = np.empty((len(mixtures), n_steps))
     for i, ((m, k), regs) in enumerate(zip(mixtures, regions, strict=True)):
         for c, (_, upper, _) in enumerate(regs):
-            stds[c, i] = np.maximum(_major_std(upper), 1e-9)
+            spreads[c, i] = np.maximum(spread(upper), 1e-12)
             weights[c, i] = m.weights[c]
         alphas[i] = risk.level(k)
     _, ks = mixture_levels(alphas.reshape(-1), weights.reshape(width, -1),
-                           stds.reshape(width, -1), risk)  # fmt: skip
+                           spreads.reshape(width, -1), risk)  # fmt: skip
     ks = ks.reshape(width, len(mixtures), n_steps)
     return [(regs, ks[: len(regs), i]) for i, regs in enumerate(regions)]
 
@@ -310,6 +317,10 @@ def _contained(cen_a, shp_a, rad_a, cen_b, shp_b, rad_b) -> bool:
     Sufficient test on support functions: with e = |c_a - c_b| + r_a - r_b, a lies in b when
     S_b - S_a is positive semidefinite and e <= 0, or when lambda_min(S_b - S_a) >= 2 e
     sqrt(lambda_max(S_a)) + e^2 (then sqrt(n^T S_b n) >= sqrt(n^T S_a n) + e for every unit n)."""
+    probe = np.unique(np.linspace(0, len(rad_a) - 1, 9).astype(int))  # most fail at a few
+    if len(rad_a) > 9 and not _contained(cen_a[probe], shp_a[probe], rad_a[probe],
+                                         cen_b[probe], shp_b[probe], rad_b[probe]):  # fmt: skip
+        return False
     e = np.linalg.norm(cen_a - cen_b, axis=-1) + rad_a - rad_b
     d = shp_b - shp_a
     a, b, c = d[..., 0, 0], d[..., 0, 1], d[..., 1, 1]

@@ -76,7 +76,7 @@ from companion.traffic.tracking import (
     predict_horizontal_batch,
     speed_bound_mps,
 )
-from planner.obstacles import ConstantVelocityObstacle
+from planner.obstacles import ConstantVelocityObstacle, MixtureObstacle
 
 _PRUNE_EVERY_S = 0.5
 _REMEMBER_DELETED = 4096
@@ -480,7 +480,7 @@ class TrackManager:
         alpha: float | None = None,
         n_times: int = 21,
         cov_cap_s: float | None = None,
-    ) -> tuple[list[ConstantVelocityObstacle], list[str]]:
+    ) -> tuple[list[ConstantVelocityObstacle | MixtureObstacle], list[str]]:
         """Obstacles of the confirmed tracks for a plan starting at vehicle time ``plan_t0_s``
         over ``horizon_s``, and the ids set aside by the altitude rule. ``band_up_m`` is the
         ownship's altitude band (ENU up, m) over the plan; None uses the ownship's current
@@ -490,7 +490,7 @@ class TrackManager:
             if band_up_m is None and self._ownship_up_m is not None:
                 band_up_m = (self._ownship_up_m, self._ownship_up_m)
             times = plan_t0_s + np.linspace(0.0, horizon_s, n_times)
-            kept: list[ConstantVelocityObstacle] = []
+            kept: list[ConstantVelocityObstacle | MixtureObstacle] = []
             set_aside: list[str] = []
             for tr in self._tracks.values():
                 if not tr.confirmed:
@@ -509,6 +509,7 @@ class TrackManager:
                             cov_cap_s,
                             self._hover_nis,
                             self.config.hover_speed_mps,
+                            self.config if self.config.mixture else None,
                         )
                     )
             return kept, set_aside

@@ -36,10 +36,11 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 from numba import njit
 
-from companion.config import Manoeuvre
+from companion.config import Manoeuvre, TrackingConfig
 from companion.traffic.kinematics import Fix
 from companion.traffic.measurement import Measurement
-from planner.obstacles import ConstantVelocityObstacle
+from companion.traffic.turns import turn_mixture, turn_rate_rps
+from planner.obstacles import ConstantVelocityObstacle, MixtureObstacle
 
 # Index sets into the 6-state [E, N, U, vE, vN, vU].
 POS = np.array([0, 1, 2])
@@ -418,13 +419,16 @@ class Track:
         cov_cap_s: float | None = None,
         hover_nis: float = 0.0,
         hover_speed_mps: float = 0.0,
-    ) -> ConstantVelocityObstacle:
+        mixture: TrackingConfig | None = None,
+    ) -> ConstantVelocityObstacle | MixtureObstacle:
         """The planner's moving Gaussian obstacle; planner time 0 is vehicle time ``plan_t0_s``;
         its covariance stops growing at planner time ``cov_cap_s`` (None: never), and so does
-        its mean when the track is ``hovering(hover_nis, hover_speed_mps)``."""
+        its mean when the track is ``hovering(hover_nis, hover_speed_mps)``. ``mixture``: the
+        tracking settings of a straight-and-turning mixture (``turns.turn_mixture``) for a
+        track that turns."""
         hover = cov_cap_s is not None and self.hovering(hover_nis, hover_speed_mps)
         stop = cov_cap_s if hover else None
-        return ConstantVelocityObstacle(
+        straight = ConstantVelocityObstacle(
             state=self.kf.x[HORIZONTAL],
             state_cov=self.kf.P[np.ix_(HORIZONTAL, HORIZONTAL)],
             t0_s=self.t_s - plan_t0_s,
@@ -437,6 +441,12 @@ class Track:
             cov_cap_s=cov_cap_s,
             mean_stop_s=stop,
         )
+        if mixture is None:
+            return straight
+        rate = turn_rate_rps(self.velocities, self.t_s, mixture.mixture_window_s)
+        m = mixture
+        return turn_mixture(straight, rate, m.mixture_min_turn_rate_rps, m.mixture_turn_weight,
+                            m.mixture_turn_sigma_fraction)  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
