@@ -9,7 +9,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from companion.config import CompanionConfig
+from companion.config import CompanionConfig, Manoeuvre, TrackingConfig
+from companion.guidance.audit import audit_file
 from companion.guidance.events import (
     EventRecordError,
     event_json,
@@ -17,12 +18,18 @@ from companion.guidance.events import (
     obstacle_record,
 )
 from companion.guidance.route_planning import check_route, risk_bound
+from companion.traffic.measurement import Measurement
+from companion.traffic.picture import TrafficPicture
+from companion.traffic.track_manager import TrackManager
+from companion.traffic.tracking import Track
 from planner.chance import RISK_MODELS, mixture_levels
 from planner.cli import main as planner_cli
 from planner.montecarlo import monte_carlo_risk
 from planner.obstacles import ConstantVelocityObstacle, MixtureObstacle, risk_domains
 from planner.risk import RiskChecker, mixture_step_thresholds
 from planner.scenario import ScenarioError, build_scenario, scenario_from_dict
+from tests.test_audit import replan_upload, runner
+from tests.test_machine import context
 
 MODELS = list(RISK_MODELS.values())
 
@@ -338,3 +345,110 @@ def test_check_route_and_the_audit_take_mixtures():
     through_light_lobe = check_route(np.array([[300.0, -500.0], [300.0, 500.0]]), ts, [mix], cfg)
     assert clear.free and not through_light_lobe.free
     assert through_light_lobe.risk > clear.risk
+
+
+# ------------------------------------------------------------------------- the tracker
+
+
+def _turning_track(rate_rps: float, cfg: TrackingConfig) -> Track:
+    """A track of an aircraft at 30 m/s turning at ``rate_rps``, reported at 1 Hz for 30 s."""
+    cov, vcov = np.eye(3) * 25.0, np.eye(3) * 0.25
+    speed = 30.0
+    track = None
+    for t in np.arange(0.0, 31.0):
+        h = rate_rps * t
+        if rate_rps:
+            pos = speed / rate_rps * np.array([np.sin(h), 1.0 - np.cos(h), 0.0])
+        else:
+            pos = np.array([speed * t, 0.0, 0.0])
+        vel = speed * np.array([np.cos(h), np.sin(h), 0.0])
+        meas = Measurement("icao:000001", "adsb", float(t), pos + [0, 0, 300], cov, vel, vcov)
+        if track is None:
+            track = Track(meas, 2.0, 0.1, manoeuvre=Manoeuvre(20.0, 15.0))
+        else:
+            track.update(meas)
+    return track
+
+
+def test_a_turning_track_is_predicted_as_a_mixture_along_its_arc_when_on():
+    cfg = replace(TrackingConfig(), mixture=True)
+    track = _turning_track(0.1, cfg)
+    obs = track.to_obstacle(30.0, radius_m=50.0, mixture=cfg)
+    assert isinstance(obs, MixtureObstacle) and obs.radius == 50.0 and obs.name == "icao:000001"
+    straight, turning = obs.components
+    assert np.allclose(obs.weights, [1 - cfg.mixture_turn_weight, cfg.mixture_turn_weight])
+    assert turning.turn_rate_rps == pytest.approx(0.1, abs=0.01)
+    assert turning.manoeuvre_sigma_mps == pytest.approx(
+        cfg.mixture_turn_sigma_fraction * straight.manoeuvre_sigma_mps
+    )
+    h = 0.1 * 45.0  # the truth 15 s later
+    truth = 300.0 * np.array([np.sin(h), 1.0 - np.cos(h)])
+    t = np.array([15.0])
+    assert np.hypot(*(turning.predict(t)[0][0] - truth)) < 0.2 * np.hypot(
+        *(straight.predict(t)[0][0] - truth)
+    )
+    assert isinstance(track.to_obstacle(30.0), ConstantVelocityObstacle)  # off: one Gaussian
+    flying_straight = _turning_track(0.0, cfg).to_obstacle(30.0, mixture=cfg)
+    assert isinstance(flying_straight, ConstantVelocityObstacle)
+
+
+def test_the_manager_hands_over_mixtures_only_with_the_option_on():
+    for on in (False, True):
+        cfg = replace(TrackingConfig(), mixture=on, confirm_reports=1)
+        manager = TrackManager(cfg)
+        cov, vcov = np.eye(3) * 25.0, np.eye(3) * 0.25
+        for t in np.arange(0.0, 21.0):
+            h = 0.1 * t
+            pos = 300.0 * np.array([np.sin(h), 1.0 - np.cos(h), 0.0])
+            vel = 30.0 * np.array([np.cos(h), np.sin(h), 0.0])
+            manager.ingest(Measurement("icao:000002", "adsb", float(t), pos, cov, vel, vcov))
+        (obs,), _ = manager.obstacles(20.0, 60.0)
+        assert isinstance(obs, MixtureObstacle) == on
+
+
+# ----------------------------------------------------------------------------- the audit
+
+
+def _mixture_picture(t_s: float, on_route, far=(8000.0, 8000.0)) -> TrafficPicture:
+    """A mixture intruder: mostly (0.9) hovering far away, possibly (0.1) at ``on_route``."""
+    comps = tuple(
+        ConstantVelocityObstacle(
+            np.array([*at, 0.0, 0.0]),
+            np.diag([4.0, 4.0, 1e-4, 1e-4]),
+            0.0,
+            1e-4,
+            radius=50.0,
+            name=f"icao:ABCDEF/{k}",
+        )  # fmt: skip
+        for k, at in enumerate((far, on_route))
+    )
+    mix = MixtureObstacle(np.array([0.9, 0.1]), comps, name="icao:ABCDEF")
+    return TrafficPicture(t_s, (mix,), frozenset({"icao:ABCDEF"}))
+
+
+def test_the_audit_passes_a_clear_mixture_route_and_fails_one_through_a_light_component(
+    tmp_path, monkeypatch
+):
+    ctx = context()
+    up, t = replan_upload(ctx)
+    r = up.check.route
+    cfg = ctx.cfg.planning
+    clear = _mixture_picture(t, on_route=(-6000.0, 300.0)).at(up.epoch_s)
+    ok = check_route(r.points_enu_m, r.times_s, clear, cfg, ctx.airspace)
+    on_route = tuple(0.5 * (r.points_enu_m[-2] + r.points_enu_m[-1]))
+    blocking = _mixture_picture(t, on_route).at(up.epoch_s)
+    bad = check_route(r.points_enu_m, r.times_s, blocking, cfg, ctx.airspace)
+    # The moment-matched Gaussian is 7 km away from the route: only the light lobe blocks it.
+    mean = blocking[0].predict(np.array([0.0]))[0][0]
+    assert np.hypot(*(mean - np.array(on_route))) > 5000.0
+    assert ok.free and not bad.free
+    c = runner(tmp_path, ctx)
+    assert c._upload(replace(up, check=ok)).ok
+    assert c._upload(replace(up, check=replace(bad, free=True))).ok  # a faulty "free"
+    passed, failed = audit_file(tmp_path / "events.jsonl").uploads
+    assert passed.passed, str(passed)
+    assert {f.check for f in failed.findings} == {"exact", "dense"}
+    assert all(f.obstacle == "icao:ABCDEF" for f in failed.findings)
+    monkeypatch.setattr(RiskChecker, "path_free", lambda self, p, ts: (True, -1))
+    _, failed = audit_file(tmp_path / "events.jsonl").uploads
+    assert [f.check for f in failed.findings] == ["dense"]  # the second method on its own
