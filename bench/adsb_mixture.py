@@ -1,7 +1,7 @@
 """Mixture predictions on real ADS-B: the straight-and-turning mixture (``tracking.mixture``,
 companion/traffic/turns.py) beside the single Gaussian the companion uses by default.
 
-    python bench/adsb_mixture.py
+    python bench/adsb_mixture.py [--window S]
 
 Replays tests/data/adsb/ through the intake and tracker (tests/adsb_replay.py's intake and
 reports, the shipped filter; the mixture changes predictions only, never the filter or the
@@ -27,6 +27,7 @@ most max(1 %, the single Gaussian's). "fitted": on every recording, scored on th
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import itertools
 import sys
@@ -248,7 +249,11 @@ def summary(cases: dict[str, Cases], model_of) -> dict[int, list[str]]:
 
 
 def main() -> None:
-    cfg = TrackingConfig()
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--window", type=float, default=TrackingConfig.mixture_window_s,
+                    help="tracking.mixture_window_s: the turn rate's window (s)")  # fmt: skip
+    args = ap.parse_args()
+    cfg = TrackingConfig(mixture_window_s=args.window)
     recs = [r for r in recordings() if r.emitter_type in KIND_NAMES]
     per_rec = {r.name: replay_cases(r, cfg) for r in recs}
     pooled = {h: Cases.merge([per_rec[r.name][h] for r in recs if h in per_rec[r.name]])

@@ -52,7 +52,7 @@ PREDICT_Q = 0.05
 
 def traffic(n_benign: int = 12, n_conflict: int = 8, circling: bool = False) -> dict:
     """Harmless intruders far to the sides (``circling``: in left turns of 6 deg/s, 76 m
-    radius); conflicting ones that appear ahead of the vehicle."""
+    radius, 1.5-2 km to the sides); conflicting ones that appear ahead of the vehicle."""
     intruders = []
     for k in range(n_benign):
         side = 1.0 if k % 2 else -1.0
@@ -61,7 +61,13 @@ def traffic(n_benign: int = 12, n_conflict: int = 8, circling: bool = False) -> 
                 "kind": "adsb",
                 "icao": f"{0xB00000 + k:06X}",
                 "emitter_type": 14,
-                "start_enu_m": [side * (5000.0 + 100.0 * k), 300.0 * k, 30.0],
+                # Circling ones within the autopilot's ADSB_LIST_RADIUS (2 km), so they are
+                # obstacles: far enough to the side to leave the route alone.
+                "start_enu_m": [
+                    side * ((1500.0 if circling else 5000.0) + 40.0 * k),
+                    300.0 * k,
+                    30.0,
+                ],  # fmt: skip
                 "vel_enu_mps": [0.0, 8.0, 0.0],
                 "rate_hz": 1.0,
                 "pos_noise_m": 5.0,

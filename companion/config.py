@@ -449,14 +449,17 @@ class TrackingConfig:
     is "indistinguishable from zero" without being slow."""
     mixture: bool = False
     """Predict a track that has been turning steadily as a mixture (companion/traffic/turns.py):
-    along the arc of its estimated turn rate with weight ``mixture_turn_weight`` and a smaller
-    allowance, and straight otherwise; the planner shares each obstacle's alpha among the two
-    (planner/chance.py). Off: one Gaussian per track (README, "Mixture predictions": measured
+    along the arc of its estimated turn rate with weight ``mixture_turn_weight``, and straight
+    otherwise, each with a fraction of the kind's allowance; the planner shares each
+    obstacle's alpha among the two (planner/chance.py). Off: one Gaussian per track (README, "Mixture predictions": measured
     on the real recordings)."""
-    mixture_turn_weight: float = setting(0.8, gt=0, lt=1, unit="probability")
-    mixture_turn_sigma_fraction: float = setting(0.5, gt=0, le=1, unit="fraction")
+    mixture_turn_weight: float = setting(0.95, gt=0, lt=1, unit="probability")
+    mixture_turn_sigma_fraction: float = setting(0.7, gt=0, le=1, unit="fraction")
     """The turning component's manoeuvre allowance, as a fraction of the kind's."""
-    mixture_min_turn_rate_rps: float = setting(0.05, ge=0)
+    mixture_straight_sigma_fraction: float = setting(0.8, gt=0, le=1, unit="fraction")
+    """The straight component's, likewise (the four mixture settings: fitted on the real
+    recordings, bench/adsb_mixture.py)."""
+    mixture_min_turn_rate_rps: float = setting(0.05, ge=0, unit="rad/s")
     """A track turns (gets the mixture) when its heading has changed at least this fast over
     the last ``mixture_window_s`` (least-squares slope of its velocity estimates' heading)."""
     mixture_window_s: float = setting(10.0, gt=0)

@@ -378,8 +378,12 @@ def test_a_turning_track_is_predicted_as_a_mixture_along_its_arc_when_on():
     straight, turning = obs.components
     assert np.allclose(obs.weights, [1 - cfg.mixture_turn_weight, cfg.mixture_turn_weight])
     assert turning.turn_rate_rps == pytest.approx(0.1, abs=0.01)
+    single = track.to_obstacle(30.0)
     assert turning.manoeuvre_sigma_mps == pytest.approx(
-        cfg.mixture_turn_sigma_fraction * straight.manoeuvre_sigma_mps
+        cfg.mixture_turn_sigma_fraction * single.manoeuvre_sigma_mps
+    )
+    assert straight.manoeuvre_sigma_mps == pytest.approx(
+        cfg.mixture_straight_sigma_fraction * single.manoeuvre_sigma_mps
     )
     h = 0.1 * 45.0  # the truth 15 s later
     truth = 300.0 * np.array([np.sin(h), 1.0 - np.cos(h)])

@@ -445,8 +445,10 @@ class Track:
             return straight
         rate = turn_rate_rps(self.velocities, self.t_s, mixture.mixture_window_s)
         m = mixture
-        return turn_mixture(straight, rate, m.mixture_min_turn_rate_rps, m.mixture_turn_weight,
-                            m.mixture_turn_sigma_fraction)  # fmt: skip
+        return turn_mixture(
+            straight, rate, m.mixture_min_turn_rate_rps, m.mixture_turn_weight,
+            m.mixture_turn_sigma_fraction, m.mixture_straight_sigma_fraction,
+        )  # fmt: skip
 
 
 @njit(cache=True, nogil=True)

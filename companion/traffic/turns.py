@@ -3,8 +3,8 @@
 The single Gaussian of ``Track.to_obstacle`` predicts a straight line at the estimated velocity
 with an allowance wide enough for the turns real aircraft fly (README, "Tracking traffic"). A
 track that has been turning steadily is likely to go on turning: the mixture predicts it along
-the arc of its estimated turn rate with a smaller allowance, with probability ``turn_weight``,
-and straight with the kind's allowance otherwise (it may roll out). The weight is fixed per mode
+the arc of its estimated turn rate with probability ``turn_weight``, and straight otherwise (it
+may roll out), each with a fraction of the kind's allowance. The weight is fixed per mode
 rather than estimated by an interacting-multiple-model filter (``filterpy.kalman.IMMEstimator``):
 the IMM needs a bank of filters per track, each updated on every report (the tracker's cost per
 report would triple, bench/track_bench.py), and a Markov matrix that the recordings are too few
@@ -49,15 +49,20 @@ def turn_mixture(
     min_rate_rps: float,
     turn_weight: float,
     turn_sigma_fraction: float,
+    straight_sigma_fraction: float = 1.0,
 ) -> ConstantVelocityObstacle | MixtureObstacle:
     """``straight`` itself when the track is not turning (no rate, or below ``min_rate_rps``
-    in size), else the mixture of it (weight 1 - ``turn_weight``) and the same prediction along
-    the arc of ``rate_rps`` (clipped to ``MAX_TURN_RATE_RPS``) with ``turn_sigma_fraction`` of
-    its manoeuvre allowance (weight ``turn_weight``). Radius and alpha move to the mixture."""
+    in size), else the mixture of it with ``straight_sigma_fraction`` of its manoeuvre
+    allowance (weight 1 - ``turn_weight``) and the same prediction along the arc of
+    ``rate_rps`` (clipped to ``MAX_TURN_RATE_RPS``) with ``turn_sigma_fraction`` of it (weight
+    ``turn_weight``). Radius and alpha move to the mixture."""
     if rate_rps is None or abs(rate_rps) < min_rate_rps:
         return straight
     rate = math.copysign(min(abs(rate_rps), MAX_TURN_RATE_RPS), rate_rps)
-    base = replace(straight, alpha=None)
+    base = replace(
+        straight, alpha=None,
+        manoeuvre_sigma_mps=straight_sigma_fraction * straight.manoeuvre_sigma_mps,
+    )  # fmt: skip
     turning = replace(
         base,
         turn_rate_rps=rate,
