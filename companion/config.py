@@ -451,8 +451,8 @@ class TrackingConfig:
     """Predict a track that has been turning steadily as a mixture (companion/traffic/turns.py):
     along the arc of its estimated turn rate with weight ``mixture_turn_weight``, and straight
     otherwise, each with a fraction of the kind's allowance; the planner shares each
-    obstacle's alpha among the two (planner/chance.py). Off: one Gaussian per track (README, "Mixture predictions": measured
-    on the real recordings)."""
+    obstacle's alpha among the two (planner/chance.py). Off: one Gaussian per track (README,
+    "Mixture predictions": measured on the real recordings, not better)."""
     mixture_turn_weight: float = setting(0.95, gt=0, lt=1, unit="probability")
     mixture_turn_sigma_fraction: float = setting(0.7, gt=0, le=1, unit="fraction")
     """The turning component's manoeuvre allowance, as a fraction of the kind's."""
