@@ -204,7 +204,13 @@ class ConstantVelocityObstacle:
         # checker asks for thousands of steps, of which the first T_c / dt_s differ).
         rows = None
         if len(dt) > 64:
-            dt, rows = np.unique(dt, return_inverse=True)
+            step = np.diff(dt)
+            if np.all(step >= 0.0):  # times in order: runs of one dt
+                first = np.flatnonzero(np.concatenate([[True], step != 0.0]))
+                rows = np.repeat(np.arange(len(first)), np.diff(np.append(first, len(dt))))
+                dt = dt[first]
+            else:
+                dt, rows = np.unique(dt, return_inverse=True)
         ppp, ppv, pvv = self._p
         d = dt[:, None, None]
         noise = self.accel_psd * dt**3 / 3.0

@@ -625,11 +625,10 @@ def _dense(u: _Upload, ks: np.ndarray) -> tuple[list[Finding], int]:
     legs = np.clip(np.searchsorted(u.times, ts, side="right") - 1, 0, len(u.points) - 2)
     findings = []
     for o, k in zip(u.obstacles, ks, strict=True):
-        for means, shape in _instant_domains(u, o, k, ts):
-            found = _first_inside(u, o, xs, ts, legs, means, shape)
-            if found is not None:
-                findings.append(found)
-                break
+        found = [_first_inside(u, o, xs, ts, legs, m, c) for m, c in _instant_domains(u, o, k, ts)]
+        found = [f for f in found if f is not None]
+        if found:  # the earliest, of any of a mixture's components
+            findings.append(min(found, key=lambda f: f.t_s))
     if u.zones:
         arrays = zone_arrays(u.zones, u.margin_m)
         for j in range(len(ts)):
