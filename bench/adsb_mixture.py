@@ -1,7 +1,7 @@
 """Mixture predictions on real ADS-B: the straight-and-turning mixture (``tracking.mixture``,
 companion/traffic/turns.py) beside the single Gaussian the companion uses by default.
 
-    python bench/adsb_mixture.py [--window S]
+    python bench/adsb_mixture.py [--window S] [--family turn|three]
 
 Replays tests/data/adsb/ through the intake and tracker (tests/adsb_replay.py's intake and
 reports, the shipped filter; the mixture changes predictions only, never the filter or the
@@ -23,6 +23,9 @@ kind's, the straight one's as a fraction, the least turn rate) are fitted on a g
 smallest mean radius at 10 s and 15 s with, for every kind and horizon, the share outside at
 most max(1 %, the single Gaussian's). "fitted": on every recording, scored on the same;
 "held out": leave one recording out (fitted on the others, scored on it), pooled per kind.
+``--family three`` scores, instead, a three-component mixture for every track (straight, and a
+left and a right coordinated turn at a lateral acceleration; an IMM's model set with fixed
+weights).
 """
 
 from __future__ import annotations
@@ -42,16 +45,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # tests/ is not
 from companion.config import Manoeuvre, TrackingConfig  # noqa: E402
 from companion.traffic.tracking import speed_bound_mps  # noqa: E402
 from planner.chance import RISK_MODELS, mixture_levels  # noqa: E402
-from planner.obstacles import MixtureObstacle, manoeuvre_variance  # noqa: E402
+from planner.obstacles import MAX_TURN_RATE_RPS, MixtureObstacle, manoeuvre_variance  # noqa: E402
 from tests.adsb_replay import CHI2_2_99, intake_for, recordings, report  # noqa: E402
 
 HORIZONS = ("next", "10s", "15s")
 SIZED = ("10s", "15s")
 KIND_NAMES = {7: "rotorcraft", 9: "glider", 1: "light", 3: "airliner", 0: "patrol"}
-WEIGHTS = (0.5, 0.7, 0.8, 0.9, 0.95)
-TURN_FRACTIONS = (0.2, 0.3, 0.4, 0.5, 0.7, 1.0)
-STRAIGHT_FRACTIONS = (0.6, 0.8, 1.0)
-MIN_RATES = (0.02, 0.05, 0.1)
+# The grids: (turn weight, turning fraction, straight fraction, least turn rate rad/s) of the
+# tracker's mixture; (straight weight, lateral acceleration m/s^2, straight fraction, turning
+# fraction) of the three-component one.
+GRIDS = {
+    "turn": list(itertools.product((0.5, 0.7, 0.8, 0.9, 0.95), (0.2, 0.3, 0.4, 0.5, 0.7, 1.0),
+                                   (0.6, 0.8, 1.0), (0.02, 0.05, 0.1))),
+    "three": list(itertools.product((0.6, 0.8, 0.9, 0.95), (1.0, 2.0, 3.0, 5.0),
+                                    (0.3, 0.5, 0.7, 0.9), (0.3, 0.5, 0.7, 0.9))),
+}  # fmt: skip
 ALPHA = 0.01
 ELLIPSE = RISK_MODELS["ellipse"]
 
@@ -174,31 +182,44 @@ def _spread(cov: np.ndarray) -> np.ndarray:
     return np.sqrt(np.linalg.det(cov))
 
 
-def score(c: Cases, model: tuple | None) -> tuple[np.ndarray, np.ndarray]:
+def score(c: Cases, model: tuple | None, family: str = "turn") -> tuple[np.ndarray, np.ndarray]:
     """(outside (n,) bool, radius (n,) m) of each case under the single Gaussian (``model``
-    None) or the mixture (weight, turn fraction, straight fraction, least rate)."""
+    None) or a mixture: ``family`` "turn", the tracker's (weight, turn fraction, straight
+    fraction, least rate), or "three" (straight weight, lateral acceleration, straight
+    fraction, turning fraction): straight plus a left and a right coordinated turn at that
+    acceleration (rate a / speed), for every case."""
     single = _covs(c, 1.0)
     out = _nis(c.err, single + c.r) > CHI2_2_99
     radius = np.sqrt(CHI2_2_99 * _spread(single))
     if model is None:
         return out, radius
-    weight, turn, straight, min_rate = model
-    mixed = np.nan_to_num(np.abs(c.rate), nan=0.0) >= max(min_rate, 1e-12)
+    if family == "turn":
+        weight, turn, straight, min_rate = model
+        mixed = np.nan_to_num(np.abs(c.rate), nan=0.0) >= max(min_rate, 1e-12)
+        m = c.subset(mixed)
+        parts = [(1.0 - weight, np.zeros(len(m.dt)), straight), (weight, m.rate, turn)]
+    else:
+        w0, lateral, straight, turn = model
+        mixed = np.ones(len(c.dt), dtype=bool)
+        m = c
+        rate = np.minimum(lateral / np.maximum(np.hypot(*m.vel.T), 5.0), MAX_TURN_RATE_RPS)
+        side = 0.5 * (1.0 - w0)
+        parts = [(w0, np.zeros(len(m.dt)), straight), (side, rate, turn), (side, -rate, turn)]
     if not mixed.any():
         return out, radius
-    m = c.subset(mixed)
-    s_cov, t_cov = _covs(m, straight), _covs(m, turn)
-    spreads = np.array([_spread(s_cov + m.r), _spread(t_cov + m.r)])
-    _, ks = mixture_levels(ALPHA, np.array([1.0 - weight, weight]), spreads, ELLIPSE)
-    t_err = m.err - _arc_offset(m.vel, m.rate, m.dt)
-    out = out.copy()
-    radius = radius.copy()
-    out[mixed] = (_nis(m.err, s_cov + m.r) > ks[0]) & (_nis(t_err, t_cov + m.r) > ks[1])
-    radius[mixed] = np.sqrt(ks[0] * _spread(s_cov) + ks[1] * _spread(t_cov))
+    covs = [_covs(m, f) for _, _, f in parts]
+    spreads = np.array([_spread(cov + m.r) for cov in covs])
+    _, ks = mixture_levels(ALPHA, np.array([w for w, _, _ in parts]), spreads, ELLIPSE)
+    outside = np.ones(len(m.dt), dtype=bool)
+    for (_, rate, _), cov, k in zip(parts, covs, ks, strict=True):
+        outside &= _nis(m.err - _arc_offset(m.vel, rate, m.dt), cov + m.r) > k
+    out, radius = out.copy(), radius.copy()
+    out[mixed] = outside
+    radius[mixed] = np.sqrt(sum(k * _spread(cov) for cov, k in zip(covs, ks, strict=True)))
     return out, radius
 
 
-def fit(cases: dict[str, Cases]) -> tuple | None:
+def fit(cases: dict[str, Cases], family: str = "turn") -> tuple | None:
     """The grid's mixture with the smallest mean radius at 10 s and 15 s whose share outside
     is at most max(1 %, the single Gaussian's) for every kind and horizon, or None."""
     kinds = np.unique(np.concatenate([c.kind for c in cases.values()]))
@@ -209,10 +230,10 @@ def fit(cases: dict[str, Cases]) -> tuple | None:
             sel = c.kind == k
             limits[h, k] = max(ALPHA, float(out[sel].mean())) if sel.any() else 1.0
     best = None
-    for model in itertools.product(WEIGHTS, TURN_FRACTIONS, STRAIGHT_FRACTIONS, MIN_RATES):
+    for model in GRIDS[family]:
         size, ok = 0.0, True
         for h, c in cases.items():
-            out, radius = score(c, model)
+            out, radius = score(c, model, family)
             for k in kinds:
                 sel = c.kind == k
                 if sel.any() and out[sel].mean() > limits[h, k] + 1e-12:
@@ -227,7 +248,7 @@ def fit(cases: dict[str, Cases]) -> tuple | None:
     return None if best is None else best[1]
 
 
-def summary(cases: dict[str, Cases], model_of) -> dict[int, list[str]]:
+def summary(cases: dict[str, Cases], model_of, family: str) -> dict[int, list[str]]:
     """Per kind, the cells: share outside per horizon and mean radius at 10 s and 15 s.
     ``model_of(h)``: (mask, model) pairs covering the cases of horizon h (a model per
     recording: the held-out folds)."""
@@ -238,7 +259,7 @@ def summary(cases: dict[str, Cases], model_of) -> dict[int, list[str]]:
         out = np.zeros(len(c.dt), dtype=bool)
         radius = np.zeros(len(c.dt))
         for mask, model in model_of(h):
-            o, r = score(c.subset(mask), model)
+            o, r = score(c.subset(mask), model, family)
             out[mask], radius[mask] = o, r
         for k in kinds:
             sel = c.kind == k
@@ -252,20 +273,27 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--window", type=float, default=TrackingConfig.mixture_window_s,
                     help="tracking.mixture_window_s: the turn rate's window (s)")  # fmt: skip
+    ap.add_argument("--family", choices=sorted(GRIDS), default="turn",
+                    help="turn: the tracker's mixture; three: straight and two turns, every "
+                         "track")  # fmt: skip
     args = ap.parse_args()
     cfg = TrackingConfig(mixture_window_s=args.window)
     recs = [r for r in recordings() if r.emitter_type in KIND_NAMES]
     per_rec = {r.name: replay_cases(r, cfg) for r in recs}
     pooled = {h: Cases.merge([per_rec[r.name][h] for r in recs if h in per_rec[r.name]])
               for h in HORIZONS}  # fmt: skip
-    fitted = fit(pooled)
-    print(f"fitted on every recording (weight, turn fraction, straight fraction, least rate): "
-          f"{fitted}")  # fmt: skip
+    fitted = fit(pooled, args.family)
+    fields = {
+        "turn": "weight, turn fraction, straight fraction, least rate",
+        "three": "straight weight, lateral acceleration, straight fraction, turn fraction",
+    }
+    print(f"{args.family} mixture fitted on every recording ({fields[args.family]}): {fitted} "
+          f"(None: the single Gaussian)")  # fmt: skip
     folds = {}
     for rec in recs:
         others = [per_rec[o.name] for o in recs if o is not rec]
         train = {h: Cases.merge([c[h] for c in others if h in c]) for h in HORIZONS}
-        folds[rec.name] = fit(train)
+        folds[rec.name] = fit(train, args.family)
         print(f"  without {rec.name}: {folds[rec.name]}")
 
     def masks(model_for):
@@ -284,11 +312,11 @@ def main() -> None:
     head = "  ".join(f"{h + ' out':>7}" + (f" {h + ' r m':>8}" if h in SIZED else "")
                      for h in HORIZONS)  # fmt: skip
     print(f"{'kind':<11} {'model':<27} {head}")
-    least = np.inf if fitted is None else fitted[3]
-    rates = np.abs(np.nan_to_num(pooled["15s"].rate))
+    least = np.inf if fitted is None else fitted[3] if args.family == "turn" else -np.inf
+    rates = np.abs(np.nan_to_num(pooled["15s"].rate, nan=-1.0))
     turning = {k: float(np.mean(rates[pooled["15s"].kind == k] >= least)) for k in KIND_NAMES}
     for label, of in rows:
-        cells = summary(pooled, of)
+        cells = summary(pooled, of, args.family)
         for k, c in cells.items():
             print(f"{KIND_NAMES[k]:<11} {label:<27} " + "  ".join(
                 f"{c[i]:>7}" if len(c[i]) < 7 else c[i] for i in range(len(c))))  # fmt: skip

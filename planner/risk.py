@@ -61,6 +61,7 @@ class RiskBundle(NamedTuple):
     mv_cen: np.ndarray  # (M, J, 2)
     mv_shp: np.ndarray  # (M, J, 3)
     mv_rad: np.ndarray  # (M, J)
+    mv_bnd: np.ndarray  # (M, J) bounding radius of each grown region about its centre
     dt_s: float
     zones: ZoneBundle
 
@@ -79,9 +80,13 @@ def edge_free_arrays(
     mv_cen: np.ndarray,
     mv_shp: np.ndarray,
     mv_rad: np.ndarray,
+    mv_bnd: np.ndarray,
     dt: float,
 ) -> bool:
-    """True when the straight motion a (at ta) -> b (at tb) is clear of every grown risk domain."""
+    """True when the straight motion a (at ta) -> b (at tb) is clear of every grown risk domain.
+    A moving region whose bounding circle (``mv_bnd``) the motion's part misses is skipped
+    before the exact test: most regions are far from most motions (each mixture component is
+    one more region)."""
     for i in range(st_cen.shape[0]):
         if segment_hits(
             ax,
@@ -118,7 +123,19 @@ def edge_free_arrays(
         py = ay + f_lo * (by - ay)
         qx = ax + f_hi * (bx - ax)
         qy = ay + f_hi * (by - ay)
+        ex = qx - px
+        ey = qy - py
+        ee = ex * ex + ey * ey
         for i in range(n_mv):
+            wx = mv_cen[i, j, 0] - px
+            wy = mv_cen[i, j, 1] - py
+            u = 0.0
+            if ee > 0.0:
+                u = min(1.0, max(0.0, (wx * ex + wy * ey) / ee))
+            gx = wx - u * ex
+            gy = wy - u * ey
+            if gx * gx + gy * gy > mv_bnd[i, j] * mv_bnd[i, j]:
+                continue
             if segment_hits(
                 px,
                 py,
@@ -199,7 +216,7 @@ def motion_free(
     a hover) and keeps to every deterministic zone (``planner.zones``)."""
     return zones_segment_ok(risk.zones, ax, ay, bx, by) and edge_free_arrays(
         ax, ay, bx, by, ta, tb, risk.st_cen, risk.st_shp, risk.st_rad, risk.mv_cen, risk.mv_shp,
-        risk.mv_rad, risk.dt_s,
+        risk.mv_rad, risk.mv_bnd, risk.dt_s,
     )  # fmt: skip
 
 
@@ -393,10 +410,13 @@ class RiskChecker:
         mv_cen = np.zeros((len(rows), n_steps, 2))
         mv_shp = np.zeros((len(rows), n_steps, 3))
         mv_rad = np.zeros((len(rows), n_steps))
+        mv_bnd = np.zeros((len(rows), n_steps))
         for i, (cen, upper, rad, k) in enumerate(rows):
             mv_cen[i] = cen
             mv_shp[i] = _shape_entries(k[:, None, None] * upper)
             mv_rad[i] = rad
+            # sqrt(lambda_max) + r, widened far beyond rounding: only a quick rejection.
+            mv_bnd[i] = (np.sqrt(k) * _major_std(upper) + rad) * (1.0 + 1e-9) + 1e-6
         bundle = RiskBundle(
             st_cen=np.ascontiguousarray(st_cen),
             st_shp=np.ascontiguousarray(st_shp),
@@ -404,6 +424,7 @@ class RiskChecker:
             mv_cen=mv_cen,
             mv_shp=mv_shp,
             mv_rad=mv_rad,
+            mv_bnd=mv_bnd,
             dt_s=float(dt_s),
             zones=zone_arrays(zones, zone_margin_m),
         )

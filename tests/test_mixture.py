@@ -456,3 +456,36 @@ def test_the_audit_passes_a_clear_mixture_route_and_fails_one_through_a_light_co
     monkeypatch.setattr(RiskChecker, "path_free", lambda self, p, ts: (True, -1))
     _, failed = audit_file(tmp_path / "events.jsonl").uploads
     assert [f.check for f in failed.findings] == ["dense"]  # the second method on its own
+
+
+def test_the_bounding_circles_only_skip_regions_the_exact_test_would_pass():
+    """The checker's quick rejection (``RiskBundle.mv_bnd``) against none at all: the same
+    answer for every motion, near the regions' edges too."""
+    model = RISK_MODELS["halfplane"]
+    rng = np.random.default_rng(7)
+    obstacles = [
+        parked(
+            rng.uniform(-300, 300, 2),
+            rng.uniform(5, 60),
+            30.0,
+            f"o{i}",
+            vel=rng.uniform(-10, 10, 2),
+            q=0.05,
+            vsd=1.0,
+        )  # fmt: skip
+        for i in range(4)
+    ] + [two_lobes(vel=(3.0, -2.0), vsd=0.5)]
+    ks = np.full(5, model.threshold(0.01))
+    checker = RiskChecker.build(obstacles, ks, 0.5, 200.0, risk=model)
+    bundle = checker.bundle
+    open_bundle = bundle._replace(mv_bnd=np.full_like(bundle.mv_bnd, np.inf))
+    plain = RiskChecker(open_bundle, checker.horizon_s)
+    near = 0
+    for _ in range(3000):
+        a, b = rng.uniform(-500, 800, size=(2, 2))
+        ta = rng.uniform(0.0, 150.0)
+        tb = ta + rng.uniform(0.0, 40.0)
+        got = checker.edge_free(a, b, ta, tb)
+        assert got == plain.edge_free(a, b, ta, tb)
+        near += not got
+    assert 300 < near < 2700
