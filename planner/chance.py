@@ -30,6 +30,23 @@ half-plane bound holds per point, and a path that bends round an obstacle can me
 probability up to exp(-z^2 / 2) over its whole length. The companion's guarantee is per
 instant (below), so either model keeps it; ``bench/risk_models.py`` measures both.
 
+Mixture obstacles (``planner.obstacles.MixtureObstacle``): X ~ sum_k w_k N(mu_k(t), Sigma_k(t)).
+The event |x - X| <= r has probability sum_k w_k P_k(|x - X_k| <= r), and for each component the
+argument above bounds P_k(|x - X_k| <= r) by alpha_k when x keeps r from component k's domain at
+level alpha_k (either model). So if the levels satisfy sum_k w_k alpha_k <= alpha_i, keeping r
+from every component's domain bounds P(|x - X| <= r) by sum_k w_k alpha_k <= alpha_i: the
+obstacle's share of Delta, as for a single Gaussian, so Eq. 11 and the guarantee below are
+unchanged. The levels may differ from one instant to the next (the bound is per instant): the
+checker (``planner.risk``) chooses them per check step, for every instant of the step.
+``mixture_levels`` chooses them so that the domains are small: alpha_k = alpha_i a_k / (w_k
+sum_j a_j), with a_k = sqrt(det Sigma_k) the component's spread. For the chi-square ellipse
+this is the exact minimiser of the domains' total area sum_k pi k_k a_k under sum_k w_k alpha_k
+= alpha_i (Lagrange: k_k = -2 ln alpha_k, so d(area)/d(alpha_k) = -2 pi a_k / alpha_k must be
+proportional to w_k); for the half-plane it is a valid allocation, not the exact optimum. A
+component of small weight or large spread gets a large level, one of small spread a small
+level at little cost in area. A level at or above the model's alpha limit is capped just
+below it (capping only lowers the sum) and what it frees is shared among the others again.
+
 The guarantee for a companion that replans (ccrrt's statement; the README's "The guarantee").
 A route is a timed path x(t) (planner/timing.py: a speed on each leg, a hover at a vertex),
 checked against obstacles N(mu_i(t), Sigma_i(t)) predicted by the tracker from its reports:
@@ -64,6 +81,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.special import ndtr
 from scipy.stats import chi2, norm
 
 
@@ -133,7 +151,7 @@ class EllipseRisk(RiskModel):
         return chi2.isf(alpha, 2)
 
     def _level(self, k: np.ndarray) -> np.ndarray:
-        return chi2.sf(k, 2)
+        return np.exp(-0.5 * np.maximum(k, 0.0))  # chi2.sf(k, 2), without its overhead
 
 
 class HalfPlaneRisk(RiskModel):
@@ -148,7 +166,7 @@ class HalfPlaneRisk(RiskModel):
         return norm.isf(alpha) ** 2
 
     def _level(self, k: np.ndarray) -> np.ndarray:
-        return norm.sf(np.sqrt(np.maximum(k, 0.0)))
+        return ndtr(-np.sqrt(np.maximum(k, 0.0)))  # norm.sf, without its overhead
 
 
 RISK_MODELS: dict[str, RiskModel] = {m.name: m for m in (EllipseRisk(), HalfPlaneRisk())}
@@ -187,6 +205,79 @@ def allocate_risk(delta: float | None, per_obstacle: Sequence[float | None]) -> 
         raise ValueError(f"the obstacles' own alphas sum to {sum(given)} >= delta = {delta}")
     share = left / free
     return np.array([share if a is None else a for a in per_obstacle], dtype=float)
+
+
+def mixture_levels(
+    alpha: float | np.ndarray, weights: np.ndarray, spreads: np.ndarray, model: RiskModel
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-component levels alpha_k and thresholds k_k of a mixture obstacle at level ``alpha``
+    (module docstring): alpha_k = alpha a_k / (w_k sum_j a_j), so sum_k w_k alpha_k = alpha,
+    each capped just below the model's alpha limit with what capping frees shared again.
+
+    ``spreads`` (K,) or (K, J): each component's a_k = sqrt(det Sigma_k) (m^2), per check step
+    or instant j; each column is allocated on its own, with ``weights`` (K,) or (K, J) (each
+    column's sum 1; a zero weight pads a column of fewer components: its level is 0 and
+    counts for nothing) and ``alpha`` one level or (J,). Returns (alpha_k, k_k) shaped like
+    ``spreads``, k_k = ``model.threshold(alpha_k)`` (0 where the weight is 0). Closed form,
+    vectorised over the columns (several obstacles' steps may be allocated in one call), and
+    each run of equal columns allocated once."""
+    a = np.asarray(spreads, dtype=float)
+    flat = a.reshape(a.shape[0], -1)
+    given_w = np.asarray(weights, dtype=float).reshape(a.shape[0], -1)
+    given_alpha = np.asarray(alpha, dtype=float).reshape(-1)
+    if not model.admits(given_alpha):
+        raise ValueError(
+            f"alpha must lie in (0, {model.alpha_limit:g}) for the {model.label} model, got {alpha}"
+        )
+    if not np.all(flat > 0.0) or not np.all(np.isfinite(flat)):  # NaN fails the first
+        raise ValueError(f"spreads must be finite and > 0, got {spreads!r}")
+    if np.any(given_w < 0.0) or np.any(np.abs(given_w.sum(axis=0) - 1.0) > 1e-9):
+        raise ValueError(f"weights must be >= 0 and sum to 1 per column, got {weights!r}")
+    w = np.broadcast_to(given_w, flat.shape)
+    level = np.broadcast_to(given_alpha, (flat.shape[1],))
+    # Once per run of equal columns (beyond the covariance cap every step's are the same).
+    new = np.ones(flat.shape[1], dtype=bool)
+    new[1:] = np.any(flat[:, 1:] != flat[:, :-1], axis=0)
+    if given_w.shape[1] > 1:
+        new[1:] |= np.any(w[:, 1:] != w[:, :-1], axis=0)
+    if given_alpha.size > 1:
+        new[1:] |= level[1:] != level[:-1]
+    first = np.flatnonzero(new)
+    lengths = np.diff(np.append(first, flat.shape[1]))
+    levels, ks = _area_levels(level[first], w[:, first], flat[:, first], model)
+    return (
+        np.repeat(levels, lengths, axis=1).reshape(a.shape),
+        np.repeat(ks, lengths, axis=1).reshape(a.shape),
+    )
+
+
+def _area_levels(
+    level: np.ndarray, w: np.ndarray, a: np.ndarray, model: RiskModel
+) -> tuple[np.ndarray, np.ndarray]:
+    """``mixture_levels`` on distinct columns: levels and thresholds (K, J)."""
+    cap = model.alpha_limit * (1.0 - 1e-9)
+    used = w > 0.0
+    capped = np.zeros(a.shape, dtype=bool)
+    levels = np.zeros(a.shape)
+    # 1 - 1e-12: rounding never takes sum_k w_k alpha_k above alpha.
+    target = level * (1.0 - 1e-12)
+    for _ in range(a.shape[0]):  # each pass caps at least one more, or settles
+        free = used & ~capped
+        budget = target - np.sum(np.where(capped, w * cap, 0.0), axis=0)
+        total = np.sum(np.where(free, a, 0.0), axis=0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            share = np.where(free, budget * a / (np.where(free, w, 1.0) * total), 0.0)
+        levels = np.where(capped, cap, share)
+        over = free & (levels >= cap)
+        if not over.any():
+            break
+        capped |= over
+    levels = np.where(used, np.minimum(levels, cap), 0.0)
+    alone = used & (used.sum(axis=0) == 1)  # one component: its level is the obstacle's
+    levels = np.where(alone, level, levels)
+    ks = np.zeros(a.shape)
+    ks[used] = model.threshold(levels[used])
+    return levels, ks
 
 
 def mahalanobis_sq(x: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
