@@ -130,3 +130,40 @@ def test_the_recording_replays_in_the_sim_where_the_track_flew(tmp_path):
     assert intruder.ident == "icao:E00007" and intruder.emitter_type == 7
     pos, _ = intruder.replay.state_at(30.0)
     np.testing.assert_allclose(pos, tr.at(30.0)[0], atol=0.5)
+
+
+def test_a_truth_recording_is_reported_at_rate_hz_with_the_noise_asked_for(tmp_path):
+    """An encounter's truth at 0.1 s rows reaches the companion at ``rate_hz`` with Gaussian
+    ``pos_noise_m`` / ``alt_noise_m`` / ``vel_noise_mps`` (the truth unchanged); without the
+    keys every row is a report, as recorded; the same seed gives the same reports."""
+    rng = np.random.default_rng(8)
+    tr = sample_intruder(load_model("fwse"), rng, 90).track
+    home = (-35.363261, 149.165230, 584.0)
+    doc, entry = recording_doc(tr, home, "E00008", "fwse", 1, period_s=0.1)
+    write_recording(tmp_path / "enc8.json", doc)
+    noisy = {**entry, "recording": "enc8.json", "rate_hz": 1.0, "pos_noise_m": 5.0,
+             "alt_noise_m": 8.0, "vel_noise_mps": 0.5, "seed": 3}  # fmt: skip
+
+    def load(spec: dict):
+        path = tmp_path / "traffic.json"
+        path.write_text(json.dumps({"times_from": "takeoff", "intruders": [spec]}))
+        return load_traffic(path, lla_to_enu=None).intruders[0].replay
+
+    plain, rp = load({**entry, "recording": "enc8.json"}), load(noisy)
+    assert len(plain.send_s) == len(doc["rows"]) and np.allclose(np.diff(plain.send_s), 0.1)
+    np.testing.assert_array_equal(plain.report_pos, plain.pos)  # as recorded
+    np.testing.assert_array_equal(rp.pos, plain.pos)  # the truth is the recording's
+    assert np.allclose(np.diff(rp.send_s), 1.0) and len(rp.send_s) == 91  # 0..90 s
+    truth = np.array([rp.state_at(t)[0] for t in rp.send_s])
+    truth_v = np.array([rp.state_at(t)[1] for t in rp.send_s])
+    err, err_v = rp.report_pos - truth, rp.report_vel - truth_v
+    assert np.std(err[:, :2]) == pytest.approx(5.0, rel=0.15)
+    assert np.std(err[:, 2]) == pytest.approx(8.0, rel=0.2)
+    assert np.std(err_v) == pytest.approx(0.5, rel=0.15)
+    assert abs(np.mean(err[:, :2])) < 1.0
+    again = load(noisy)
+    np.testing.assert_array_equal(again.report_pos, rp.report_pos)
+    other = load({**noisy, "seed": 4})
+    assert not np.allclose(other.report_pos, rp.report_pos)
+    with pytest.raises(ValueError, match="rate_hz"):
+        load({**noisy, "rate_hz": 0})

@@ -23,8 +23,8 @@ Reports:
   ``sysid`` (compid 1), with ``pos_noise_m`` / ``alt_noise_m`` / ``vel_noise_mps`` noise.
 - ``replay``: a recorded aircraft (``recording``: a file in tests/data/adsb/'s format, the path
   relative to the traffic file), its reports from ``from_s`` to ``to_s`` of the recording sent
-  as ADSB_VEHICLE at their recorded times and with their recorded values (no noise added: the
-  recording is real reports), the trajectory moved so that its first report is at
+  as ADSB_VEHICLE at their recorded times and with their recorded values (no noise added unless
+  asked for, below: a real recording is real reports), the trajectory moved so that its first report is at
   ``start_enu_m`` / ``start_lla`` and ``start_s`` (``icao``, ``callsign``, ``emitter_type``
   override the recording's). Its truth is the recorded positions, interpolated. Degraded as
   real feeds degrade (``replay_reports``): ``decimate_s`` (one report every that many seconds
@@ -33,7 +33,12 @@ Reports:
   ``position_only`` (no velocity), ``freeze_velocity`` ([from_s, to_s]: the velocity field
   stuck at its value at from_s), ``barometric_offset_m`` (pressure altitude, altitude_type 0,
   that many metres above the geometric one); times in the replay's own seconds (0 = its first
-  report); ``seed`` draws the jitter.
+  report); ``seed`` draws the jitter and the noise. A recording of the truth (an encounter's
+  intruder, ``sitl_tests/sim/encounters``) reaches the companion as a receiver would give it
+  with ``rate_hz`` (one report every 1/rate_hz s from the first, each the recorded state
+  interpolated at its time, instead of one per recorded row) and ``pos_noise_m`` (horizontal,
+  per axis), ``alt_noise_m`` and ``vel_noise_mps`` (per axis, on the velocities reported):
+  Gaussian, drawn once per report from ``seed`` after the jitter; the truth stays the recording.
 """
 
 from __future__ import annotations
@@ -70,7 +75,8 @@ _KEYS = {
     "mavlink": _MOTION_KEYS | {"sysid", "kind"},
     "replay": {"kind", "recording", "from_s", "to_s", "start_enu_m", "start_lla", "start_s",
                "icao", "callsign", "emitter_type", "decimate_s", "dropouts", "time_jitter_s",
-               "position_only", "freeze_velocity", "barometric_offset_m", "seed"},
+               "position_only", "freeze_velocity", "barometric_offset_m", "seed", "rate_hz",
+               "pos_noise_m", "alt_noise_m", "vel_noise_mps"},
 }  # fmt: skip
 
 
@@ -78,14 +84,14 @@ _KEYS = {
 class ReplayTrack:
     """A recording placed near home: its truth, the recorded positions (ENU m from home) and
     velocities (ENU m/s, NaN where not recorded) at their times (traffic s), and the reports to
-    send (``replay_reports``): when (traffic s), which recorded position each carries, and the
+    send (``replay_reports``): when (traffic s), the position each carries (ENU m) and the
     velocity it claims (NaN: none)."""
 
     times_s: np.ndarray
     pos: np.ndarray
     vel: np.ndarray
     send_s: np.ndarray
-    index: np.ndarray
+    report_pos: np.ndarray
     report_vel: np.ndarray
     alt_offset_m: float | None = None  # pressure altitude this far above the geometric one
     next_k: int = 0
@@ -378,10 +384,25 @@ def _replay_intruder(d: dict, start: np.ndarray, folder: Path, where: str) -> In
     start_s = _number(d, "start_s", 0.0, where)
     times = start_s + rec.t_s
     rng = np.random.default_rng(int(_number(d, "seed", 0, where)))
-    send, index, report_vel = replay_reports(rec.t_s, rec.vel_enu_mps(), d, rng, where)
+    pos, vel = start + rec.enu_m(), rec.vel_enu_mps()
+    rep_t, rep_pos, rep_vel = rec.t_s, pos, vel
+    if "rate_hz" in d:
+        rate = _number(d, "rate_hz", 1.0, where)
+        if rate <= 0.0:
+            raise ValueError(f"{where}: 'rate_hz' must be > 0")
+        rep_t = np.arange(0.0, float(rec.t_s[-1]) + 1e-9, 1.0 / rate)
+        rep_pos = np.column_stack([np.interp(rep_t, rec.t_s, pos[:, i]) for i in range(3)])
+        rep_vel = np.column_stack([np.interp(rep_t, rec.t_s, vel[:, i]) for i in range(3)])
+    send, index, report_vel = replay_reports(rep_t, rep_vel, d, rng, where)
+    report_pos = rep_pos[index]
+    sigmas = [_number(d, k, 0.0, where) for k in ("pos_noise_m", "alt_noise_m", "vel_noise_mps")]
+    if any(sigmas):
+        n = len(index)
+        report_pos = report_pos + rng.normal(0.0, 1.0, (n, 3)) * [sigmas[0], sigmas[0], sigmas[1]]
+        report_vel = report_vel + rng.normal(0.0, sigmas[2], (n, 3))  # NaN (none) stays NaN
     offset = d.get("barometric_offset_m")
     replay = ReplayTrack(
-        times, start + rec.enu_m(), rec.vel_enu_mps(), start_s + send, index, report_vel,
+        times, pos, vel, start_s + send, report_pos, report_vel,
         None if offset is None else _number(d, "barometric_offset_m", 0.0, where, lo=-1e4),
     )  # fmt: skip
     icao = rec.icao
@@ -444,7 +465,7 @@ def adsb_fields(
 def adsb_report(intr: Intruder, t_s: float, rng: np.random.Generator, enu_to_lla) -> dict:
     """Field values of one ADSB_VEHICLE report of ``intr`` at ``t_s`` (see module docstring)."""
     if intr.replay is not None:
-        # The recorded report just due (``Intruder.report_due`` moved past it), as recorded.
+        # The report just due (``Intruder.report_due`` moved past it), as replay_reports made it.
         rp = intr.replay
         k = rp.next_k - 1
         vel = rp.report_vel[k]
@@ -453,7 +474,7 @@ def adsb_report(intr: Intruder, t_s: float, rng: np.random.Generator, enu_to_lla
             flags &= ~(0x04 | 0x08)  # VALID_HEADING | VALID_VELOCITY
         if not np.isfinite(vel[2]):
             flags &= ~0x80  # VERTICAL_VELOCITY_VALID
-        lat, lon, alt = enu_to_lla(rp.pos[rp.index[k]])
+        lat, lon, alt = enu_to_lla(rp.report_pos[k])
         fields = adsb_fields(intr.icao, (lat, lon, alt + (rp.alt_offset_m or 0.0)), vel,
                              intr.callsign, intr.emitter_type, flags, intr.squawk)  # fmt: skip
         if rp.alt_offset_m is not None:
