@@ -22,23 +22,23 @@ Reports:
 - ``mavlink``: HEARTBEAT at 1 Hz and GLOBAL_POSITION_INT at ``rate_hz`` from the intruder's own
   ``sysid`` (compid 1), with ``pos_noise_m`` / ``alt_noise_m`` / ``vel_noise_mps`` noise.
 - ``replay``: a recorded aircraft (``recording``: a file in tests/data/adsb/'s format, the path
-  relative to the traffic file), its reports from ``from_s`` to ``to_s`` of the recording sent
-  as ADSB_VEHICLE at their recorded times and with their recorded values (no noise added unless
-  asked for, below: a real recording is real reports), the trajectory moved so that its first report is at
-  ``start_enu_m`` / ``start_lla`` and ``start_s`` (``icao``, ``callsign``, ``emitter_type``
-  override the recording's). Its truth is the recorded positions, interpolated. Degraded as
-  real feeds degrade (``replay_reports``): ``decimate_s`` (one report every that many seconds
-  at most), ``dropouts`` ([[start_s, duration_s], ...]: no reports then), ``time_jitter_s``
-  (each report sent up to that many seconds before or after its position's time, uniformly),
-  ``position_only`` (no velocity), ``freeze_velocity`` ([from_s, to_s]: the velocity field
-  stuck at its value at from_s), ``barometric_offset_m`` (pressure altitude, altitude_type 0,
-  that many metres above the geometric one); times in the replay's own seconds (0 = its first
-  report); ``seed`` draws the jitter and the noise. A recording of the truth (an encounter's
-  intruder, ``sitl_tests/sim/encounters``) reaches the companion as a receiver would give it
-  with ``rate_hz`` (one report every 1/rate_hz s from the first, each the recorded state
-  interpolated at its time, instead of one per recorded row) and ``pos_noise_m`` (horizontal,
-  per axis), ``alt_noise_m`` and ``vel_noise_mps`` (per axis, on the velocities reported):
-  Gaussian, drawn once per report from ``seed`` after the jitter; the truth stays the recording.
+  relative to the traffic file), its reports from ``from_s`` to ``to_s`` of the recording sent as
+  ADSB_VEHICLE at their recorded times and with their recorded values (no noise added unless asked
+  for, below: a real recording is real reports), the trajectory moved so that its first report is at
+  ``start_enu_m`` / ``start_lla`` and ``start_s`` (``icao``, ``callsign``, ``emitter_type`` override
+  the recording's). Its truth is the recorded positions, interpolated. Degraded as real feeds
+  degrade (``replay_reports``): ``decimate_s`` (one report every that many seconds at most),
+  ``dropouts`` ([[start_s, duration_s], ...]: no reports then), ``time_jitter_s`` (each report sent
+  up to that many seconds before or after its position's time, uniformly), ``position_only`` (no
+  velocity), ``freeze_velocity`` ([from_s, to_s]: the velocity field stuck at its value at from_s),
+  ``barometric_offset_m`` (pressure altitude, altitude_type 0, that many metres above the geometric
+  one); times in the replay's own seconds (0 = its first report); ``seed`` draws the jitter and the
+  noise. A recording of the truth (an encounter's intruder, ``sitl_tests/sim/encounters``) reaches
+  the companion as a receiver would give it with ``rate_hz`` (one report every 1/rate_hz s from the
+  first, each the recorded state interpolated at its time, instead of one per recorded row) and
+  ``pos_noise_m`` (horizontal, per axis), ``alt_noise_m`` and ``vel_noise_mps`` (per axis, on the
+  velocities reported): Gaussian, drawn once per report from ``seed`` after the jitter; the truth
+  stays the recording.
 """
 
 from __future__ import annotations
