@@ -2,7 +2,7 @@
 
 Each subcommand lives in the module that owns it and exposes ``main(argv) -> int``; this file only
 dispatches, importing the module lazily so that, e.g., ``ccrrt plan`` never loads pymavlink and
-only ``ccrrt sim`` / ``ccrrt demo`` load the simulated endpoint.
+only ``ccrrt sim`` / ``demo`` / ``campaign`` load the simulated endpoint.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "companion": ("companion.apps.run", "plan, upload, monitor and replan a mission"),
     "demo": ("companion.apps.demo", "simulated autopilot + traffic + companion, end to end"),
     "audit": ("companion.apps.audit", "re-check every route an event log says was uploaded"),
+    "campaign": ("companion.apps.campaign", "encounter-model campaign, unequipped and equipped"),
 }
 
 

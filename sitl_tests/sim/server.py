@@ -20,6 +20,7 @@ import logging
 import re
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -522,6 +523,26 @@ class Sim:
                 "vel_enu_mps": [round(float(x), 3) for x in intr.vel],
             }
         self.truth.write(json.dumps(rec) + "\n")
+
+
+class SimThread:
+    """The simulated autopilot in a thread of the calling process, for a program that flies many
+    flights (``ccrrt campaign``: no process start, no second interpreter per flight). ``argv`` is
+    the command line's (``--listen`` defaults to a free loopback UDP port: ``port``); logs go to
+    the calling process's "sitl" logger; ``stop()`` ends it within one loop turn and closes its
+    link and truth file. ValueError on bad arguments, as ``main`` refuses them."""
+
+    def __init__(self, argv: list[str]) -> None:
+        parser = build_parser("sim")
+        args = parser.parse_args(_join_negative_values(list(argv), {"--home"}))
+        self.sim = Sim(args, parse_faults(args.faults), _SimTimeFilter())
+        self.port = self.sim.link.port
+        self._thread = threading.Thread(target=self.sim.run, name="sim", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        self.sim.stop = True
+        self._thread.join(timeout_s)
 
 
 def main(argv: list[str] | None = None, prog: str | None = None, command: str | None = None) -> int:
