@@ -120,14 +120,18 @@ def start_ardupilot(
     home: tuple[float, float, float] = DEFAULT_HOME,
     params: dict[str, float] | None = None,
     ready_timeout_s: float = 30.0,
+    instance: int | None = None,
 ) -> Sitl:
     """ArduCopter SITL in ``workdir`` (quad "+", parameters wiped, ``params`` added to the
-    defaults), its SERIAL0 and SERIAL2 listening on TCP."""
+    defaults), its SERIAL0 and SERIAL2 listening on TCP. ``instance`` (``-I N``, ports
+    5760 + 10 N ...): the first free one unless given (programs that start several at once give
+    each its own, so that two do not pick the same free one)."""
     binary = ardupilot_binary()
     workdir.mkdir(parents=True, exist_ok=True)
-    instance = next(
-        (n for n in range(10) if all(_port_free(5760 + 10 * n + k) for k in (0, 2, 3))), None
-    )
+    if instance is None:
+        instance = next(
+            (n for n in range(10) if all(_port_free(5760 + 10 * n + k) for k in (0, 2, 3))), None
+        )
     if instance is None:
         raise RuntimeError("no free ArduPilot SITL instance (TCP ports 5760-5853 busy)")
     defaults = [str(binary.parent / "copter.parm")]

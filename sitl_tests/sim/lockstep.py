@@ -12,9 +12,22 @@ MAVLink traffic. A grant for a time already reached is answered at once (a resen
 ``LockstepTimebase`` is the client side, a ``companion.mavlink.timebase.Timebase``: the
 companion's waits advance the sim instead of sleeping, so every timeout, latency and decision is
 on the sim's clock, whatever the load on the machine. A wait advances by what has been waited so
-far (at least ``min_step_s``, at most ``max_step_s``): an immediate reply costs ``min_step_s`` of
-sim time, a long wait few grants. ``speedup`` caps the pace (sim seconds per wall second) without
-changing anything the companion sees.
+far (at least ``min_step_s``, at most ``max_step_s``), a long wait in few grants. ``speedup``
+caps the pace (sim seconds per wall second) without changing anything the companion sees.
+
+Repeatable: the same client flies the same flight at any load. A wait after the client sent
+something first synchronises: a grant to the time already reached, which the sim answers after
+everything sent before it, the replies with it, so the caller looks again with every reply in
+and no sim time spent (``sync``). Without it a reply cost ``min_step_s`` when it came after the
+caller's first look and nothing when it came before, as the threads happened to run, and the
+flight went on shifted by that (a straight flight's AUTO started 50 ms apart in two runs).
+
+A grant that changes nothing is not sent: the sim steps its physics every ``STEP_MS`` (from 0),
+and between two steps it only answers what it receives, whether granted or not. So a grant to a
+time before the sim's next step, when the client has sent nothing since the last grant was
+answered, would be answered at once with nothing new; the timebase moves its clock to that time
+without the round trip (``skipped`` counts them). Everything the client sees, and when on its
+clock, is the same (a companion's flight spent 30 % of its grants so).
 """
 
 from __future__ import annotations
@@ -26,6 +39,7 @@ from collections.abc import Iterator
 from typing import Any
 
 LOCKSTEP_COMMAND = 31010  # MAV_CMD_USER_1
+STEP_MS = 50  # the sim's physics step (sitl_tests/sim/server.py PHYSICS_DT_S), ms
 SIM_SYSID, SIM_COMPID = 1, 1
 
 
@@ -63,7 +77,10 @@ class LockstepTimebase:
         self._advancing = threading.RLock()
         self._link: Any = None
         self._wall0: float | None = None
+        self._granted_ms = 0  # the last grant sent
+        self._sent_at_ack = -1  # the link's sent count when that grant was answered
         self.grants = 0
+        self.skipped = 0
 
     def bind(self, link: Any) -> None:
         """Use ``link`` (a ``companion.mavlink.link.MavLink`` built with this timebase)."""
@@ -85,7 +102,10 @@ class LockstepTimebase:
         step = min(timeout_s, max(self.min_step_s, min(waited_s, self.max_step_s)))
         cond.release()
         try:
-            self.advance(step)
+            if self._link is not None and self._link.counters.sent != self._sent_at_ack:
+                self.sync()  # the replies first (module docstring); the caller looks again
+            else:
+                self.advance(step)
         finally:
             cond.acquire()
 
@@ -121,12 +141,27 @@ class LockstepTimebase:
     def advance(self, step_s: float) -> None:
         """Let the sim run ``step_s`` seconds (at least 1 ms) and wait until everything it sent
         meanwhile has been handled by the link."""
+        with self._advancing:
+            self._grant(self._t_ms + max(1, round(step_s * 1000.0)))
+
+    def sync(self) -> None:
+        """A grant to the time already reached: when it returns, the sim has answered everything
+        the client sent before it (no sim time passes)."""
+        with self._advancing:
+            self._grant(self._t_ms)
+
+    def _grant(self, target_ms: int) -> None:
         link = self._link
         if link is None:
             raise LockstepError("LockstepTimebase.bind(link) was not called")
         with self._advancing:
-            target_ms = self._t_ms + max(1, round(step_s * 1000.0))
             self._pace(target_ms)
+            if (target_ms // STEP_MS == self._granted_ms // STEP_MS
+                    and link.counters.sent == self._sent_at_ack):  # fmt: skip
+                self._t_ms = target_ms  # nothing to step, nothing to answer (module docstring)
+                self.skipped += 1
+                return
+            self._granted_ms = max(self._granted_ms, target_ms)
             self._seq += 1
             seq = self._seq
             self.grants += 1
@@ -151,6 +186,7 @@ class LockstepTimebase:
                     self._send_grant(seq, target_ms)
                     next_resend += self.resend_s
             self._t_ms = target_ms
+            self._sent_at_ack = link.counters.sent
 
     def _pace(self, target_ms: int) -> None:
         if self.speedup is None:

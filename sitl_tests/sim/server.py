@@ -48,7 +48,7 @@ from sitl_tests.sim.vehicle import Vehicle
 
 log = logging.getLogger("sitl.sim")
 
-PHYSICS_DT_S = 0.05
+PHYSICS_DT_S = lockstep.STEP_MS / 1000.0  # 0.05 s
 TRUTH_EVERY_STEPS = 2  # truth every 0.1 sim s
 MAX_STEPS_PER_TURN = 40
 SYSID, COMPID = 1, 1

@@ -37,7 +37,7 @@ def encounter_of(i: int, models: tuple[str, ...] = MODELS) -> tuple[int, str]:
     return i, models[i % len(models)]
 
 
-def _flight_fields(prefix: str, fl: Flight, cfg: CompanionConfig) -> dict[str, Any]:
+def flight_fields(prefix: str, fl: Flight, cfg: CompanionConfig) -> dict[str, Any]:
     t, own, armed, intruders = mx.truth_arrays(fl.truth)
     radius = cfg.planning.protected_radius_m
     seps = [s for s in (mx.separation(t, own, p, armed, radius) for p in intruders.values()) if s]
@@ -84,7 +84,7 @@ def record(enc: Encounter, un: Flight, eq: Flight, cfg: CompanionConfig) -> dict
         "intruder_speed_mps": float(enc.initial_values["v"]) * 0.514444,
         "intruder_alt_ft": float(enc.initial_values["L"]),
     }  # fmt: skip
-    rec |= _flight_fields("uneq", un, cfg) | _flight_fields("eq", eq, cfg)
+    rec |= flight_fields("uneq", un, cfg) | flight_fields("eq", eq, cfg)
     st = eq.stats
     safe = sorted({e.get("action", "") for e in eq.events if e["event"] == "no_path"})
     rec |= {
