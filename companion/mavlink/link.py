@@ -371,6 +371,12 @@ class MavLink:
         return self._conn.mav
 
     @property
+    def sent(self) -> int:
+        """Messages sent so far (what ``counters`` says, without its snapshot: a lock-step
+        timebase asks at every wait)."""
+        return self._counters.sent
+
+    @property
     def counters(self) -> LinkCounters:
         """A snapshot of the link counters."""
         snap = replace(self._counters)

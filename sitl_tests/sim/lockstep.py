@@ -102,7 +102,7 @@ class LockstepTimebase:
         step = min(timeout_s, max(self.min_step_s, min(waited_s, self.max_step_s)))
         cond.release()
         try:
-            if self._link is not None and self._link.counters.sent != self._sent_at_ack:
+            if self._link is not None and self._link.sent != self._sent_at_ack:
                 self.sync()  # the replies first (module docstring); the caller looks again
             else:
                 self.advance(step)
@@ -157,7 +157,7 @@ class LockstepTimebase:
         with self._advancing:
             self._pace(target_ms)
             if (target_ms // STEP_MS == self._granted_ms // STEP_MS
-                    and link.counters.sent == self._sent_at_ack):  # fmt: skip
+                    and link.sent == self._sent_at_ack):  # fmt: skip
                 self._t_ms = target_ms  # nothing to step, nothing to answer (module docstring)
                 self.skipped += 1
                 return
@@ -186,7 +186,7 @@ class LockstepTimebase:
                     self._send_grant(seq, target_ms)
                     next_resend += self.resend_s
             self._t_ms = target_ms
-            self._sent_at_ack = link.counters.sent
+            self._sent_at_ack = link.sent
 
     def _pace(self, target_ms: int) -> None:
         if self.speedup is None:

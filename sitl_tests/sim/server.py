@@ -240,6 +240,7 @@ class Sim:
         self.intruders = self.traffic.intruders
         # line-buffered, so a test may read the truth while the sim runs
         self.truth = open(args.truth, "w", buffering=1) if args.truth else None  # noqa: SIM115
+        self.truth_records: list[dict] | None = None  # SimThread's: the truth kept in memory
         self.t_s = 0.0
         self.next_heartbeat_s = 0.0
         self.steps = 0
@@ -354,7 +355,9 @@ class Sim:
         while self.spoofs_due and self.spoofs_due[0][0] <= self.t_s + 1e-9:
             self._send_adsb(self.spoofs_due.pop(0)[1])
         self._check_fence()
-        if self.truth is not None and self.steps % TRUTH_EVERY_STEPS == 0:
+        if self.steps % TRUTH_EVERY_STEPS == 0 and (
+            self.truth is not None or self.truth_records is not None
+        ):
             self._write_truth()
         self._drain_events()
 
@@ -492,15 +495,14 @@ class Sim:
 
     # ---- truth ------------------------------------------------------------------------------
     def _write_truth(self) -> None:
+        """A truth record to the file; to ``truth_records`` instead when it is set (in memory:
+        no JSON, and no WGS84 fields, which cost the most and which an ENU reader needs not)."""
         v = self.vehicle
-        lat, lon, alt = v.enu_to_lla(v.pos)
+        geo = self.truth_records is None
         rec = {
             "t_sim_s": round(self.t_s, 3),
             "time_unix": round(self.start_unix_s + self.t_s, 3),
             "ownship": {
-                "lat": round(lat, 8),
-                "lon": round(lon, 8),
-                "alt_m": round(alt, 3),
                 "enu_m": [round(float(x), 3) for x in v.pos],
                 "vel_enu_mps": [round(float(x), 3) for x in v.vel],
                 "mode": v.mode,
@@ -510,19 +512,27 @@ class Sim:
             },
             "intruders": {},
         }
+        if geo:
+            lat, lon, alt = v.enu_to_lla(v.pos)
+            rec["ownship"] = {"lat": round(lat, 8), "lon": round(lon, 8), "alt_m": round(alt, 3),
+                              **rec["ownship"]}  # fmt: skip
         tt = self.traffic.time(self.t_s)
         for intr in self.intruders:
             if tt is None or not intr.active(tt):
                 continue
-            ilat, ilon, ialt = v.enu_to_lla(intr.pos)
-            rec["intruders"][intr.ident] = {
-                "lat": round(ilat, 8),
-                "lon": round(ilon, 8),
-                "alt_m": round(ialt, 3),
+            state = {
                 "enu_m": [round(float(x), 3) for x in intr.pos],
                 "vel_enu_mps": [round(float(x), 3) for x in intr.vel],
             }
-        self.truth.write(json.dumps(rec) + "\n")
+            if geo:
+                ilat, ilon, ialt = v.enu_to_lla(intr.pos)
+                state = {"lat": round(ilat, 8), "lon": round(ilon, 8), "alt_m": round(ialt, 3),
+                         **state}  # fmt: skip
+            rec["intruders"][intr.ident] = state
+        if self.truth_records is not None:
+            self.truth_records.append(rec)
+        else:
+            self.truth.write(json.dumps(rec) + "\n")
 
 
 class SimThread:
@@ -530,12 +540,21 @@ class SimThread:
     flights (``ccrrt campaign``: no process start, no second interpreter per flight). ``argv`` is
     the command line's (``--listen`` defaults to a free loopback UDP port: ``port``); logs go to
     the calling process's "sitl" logger; ``stop()`` ends it within one loop turn and closes its
-    link and truth file. ValueError on bad arguments, as ``main`` refuses them."""
+    link and truth file. With ``keep_truth`` the truth goes to ``truth`` (a list of the truth
+    file's records, without their WGS84 fields) instead of a file.
 
-    def __init__(self, argv: list[str]) -> None:
+    ``SystemExit`` on bad arguments (argparse), ValueError on bad values, as ``main``."""
+
+    @property
+    def truth(self) -> list[dict]:
+        return self.sim.truth_records or []
+
+    def __init__(self, argv: list[str], keep_truth: bool = False) -> None:
         parser = build_parser("sim")
         args = parser.parse_args(_join_negative_values(list(argv), {"--home"}))
         self.sim = Sim(args, parse_faults(args.faults), _SimTimeFilter())
+        if keep_truth:
+            self.sim.truth_records = []
         self.port = self.sim.link.port
         self._thread = threading.Thread(target=self.sim.run, name="sim", daemon=True)
         self._thread.start()

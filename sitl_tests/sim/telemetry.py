@@ -130,7 +130,8 @@ class Telemetry:
     def build(self, msg_id: int) -> mavlink2.MAVLink_message | None:
         """The message ``msg_id`` now, or None if it cannot be sent yet (e.g. no home)."""
         v = self.vehicle
-        lat, lon, alt = v.enu_to_lla(v.pos)
+        if msg_id in (GLOBAL_POSITION_INT, VFR_HUD, GPS_RAW_INT):  # only these carry it
+            lat, lon, alt = v.enu_to_lla(v.pos)
         if msg_id == SYS_STATUS:
             sensors = 0x1 | 0x2 | 0x4 | 0x8 | 0x20  # gyro, accel, mag, baro, GPS
             health = sensors if v.gps_ok else sensors & ~0x20

@@ -22,6 +22,7 @@ from companion.apps.campaign.flights import (
     Flight,
     fly_equipped,
     fly_unequipped,
+    reach_m,
     write_traffic,
 )
 from companion.config import CompanionConfig
@@ -42,8 +43,7 @@ def flight_fields(prefix: str, fl: Flight, cfg: CompanionConfig) -> dict[str, An
     radius = cfg.planning.protected_radius_m
     seps = [s for s in (mx.separation(t, own, p, armed, radius) for p in intruders.values()) if s]
     closest = min(seps, key=lambda s: s.hmd_m, default=None)
-    reach = cfg.planning.goal_radius_m + cfg.mission.acceptance_radius_m + 1.0
-    at_goal = mx.goal_time_s(t, own, GOAL_ENU_M, reach)
+    at_goal = mx.goal_time_s(t, own, GOAL_ENU_M, reach_m(cfg))
     took_off = next((float(t[k]) for k in range(len(t)) if armed[k] and own[k, 2] > 0.5), None)
     out = {
         "hmd_m": closest.hmd_m if closest else None,
@@ -115,8 +115,9 @@ def fly_pair(i: int, models: tuple[str, ...] = MODELS, cfg: CompanionConfig | No
     with tempfile.TemporaryDirectory(prefix=f"ccrrt-enc{i}-") as tmp:
         wd = Path(tmp)
         traffic = write_traffic(enc, wd)
-        un = fly_unequipped(traffic, cfg, eid, wd, max_s)
-        eq = fly_equipped(traffic, cfg, eid, wd, max_s)
+        after = float(enc.intruder.t_s[-1]) + 2.0  # the intruder's last second, from take-off
+        un = fly_unequipped(traffic, cfg, eid, wd, max_s, after)
+        eq = fly_equipped(traffic, cfg, eid, wd, max_s, after)
     rec = record(enc, un, eq, cfg)
     ru = resource.getrusage(resource.RUSAGE_SELF)
     rec |= {"wall_s": time.monotonic() - wall0,
