@@ -9,7 +9,8 @@ failed is written to ``DIR/errors.jsonl`` (and flown again next time).
 
 Ray (``ray.init()``): on this machine's cores by default (``workers`` of them), or on a running
 cluster with ``address`` (``ray start --head`` / ``ray start --address``, README). One task per
-pair, one CPU each; a worker process flies many pairs, so it imports and compiles once.
+pair, one CPU each, spread over the nodes; a worker process flies many pairs, so it imports and
+loads the planner's compiled kernels once.
 ``run_in_process`` flies the same pairs in this process, one after the other, without Ray.
 """
 
@@ -140,10 +141,11 @@ def run_on_ray(folder: Path, ids: list[int], models: tuple[str, ...], cfg: Compa
     log.info("ray.init: %.1f s, %s CPUs", time.monotonic() - t0,
              ray.cluster_resources().get("CPU"))  # fmt: skip
 
-    @ray.remote(num_cpus=1, max_retries=0)
+    @ray.remote(num_cpus=1, max_retries=0, scheduling_strategy="SPREAD")
     def task(i: int) -> dict[str, Any]:
         _quiet_worker()
-        return fly_pair(i, models, cfg, max_s)
+        rec = fly_pair(i, models, cfg, max_s)
+        return rec | {"ray_node": ray.get_runtime_context().get_node_id()}
 
     failed = 0
     try:

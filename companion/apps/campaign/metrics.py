@@ -76,9 +76,10 @@ def _inside(r0: np.ndarray, dr: np.ndarray, h_m: float, v_m: float) -> np.ndarra
         h_hi = np.where(moving, (-b + root) / (2.0 * a), np.where(c < 0, 1.0, -np.inf))
         h_lo = np.where(moving & (disc <= 0), np.inf, h_lo)
         z0, dz = r0[:, 2], dr[:, 2]
-        v_a = np.where(dz != 0, (-v_m - z0) / dz, np.where(np.abs(z0) < v_m, -np.inf, np.inf))
-        v_b = np.where(dz != 0, (v_m - z0) / dz, np.where(np.abs(z0) < v_m, np.inf, -np.inf))
-    v_lo, v_hi = np.minimum(v_a, v_b), np.maximum(v_a, v_b)
+        v_a, v_b = (-v_m - z0) / dz, (v_m - z0) / dz
+    level = np.abs(z0) < v_m  # where dz = 0: inside throughout, or never
+    v_lo = np.where(dz != 0, np.minimum(v_a, v_b), np.where(level, -np.inf, np.inf))
+    v_hi = np.where(dz != 0, np.maximum(v_a, v_b), np.where(level, np.inf, -np.inf))
     start = np.maximum.reduce([lo, h_lo, v_lo])
     end = np.minimum.reduce([hi, h_hi, v_hi])
     return start < end

@@ -29,8 +29,10 @@ from companion.config import CompanionConfig
 from sitl_tests.sim.encounters import Encounter, sample_encounter
 
 MODELS = ("rotorcraft", "fwse")
-COST_FIELDS = ("wall_s", "cpu_s", "node", "pid", "uneq_wall_s", "uneq_cpu_s", "eq_wall_s",
-               "eq_cpu_s")  # fmt: skip
+# Where and at what cost (the rest is the same anywhere). The grants are a cost: how many
+# synchronisations a flight needed depends on when replies happened to come (lockstep.py).
+COST_FIELDS = ("wall_s", "cpu_s", "node", "pid", "ray_node", "uneq_wall_s", "uneq_cpu_s",
+               "eq_wall_s", "eq_cpu_s", "uneq_grants", "eq_grants")  # fmt: skip
 
 
 def encounter_of(i: int, models: tuple[str, ...] = MODELS) -> tuple[int, str]:
