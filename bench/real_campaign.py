@@ -3,7 +3,8 @@
 Encounter ``i`` is the sim campaign's (``ccrrt campaign``: model ``rotorcraft`` for even ``i``,
 ``fwse`` for odd), flown three ways (``companion/apps/campaign/real.py``), each flight with an
 ArduCopter of its own; ``--workers`` flights side by side, each worker with its own SITL
-instance (``-I N``). Records go to ``OUT/real.jsonl`` as they come: run it again to resume.
+instance (``-I N``). Records go to ``OUT/real.jsonl`` as they come (run it again to resume),
+each flight's truth and event log to ``OUT/truth/``.
 
     CCRRT_ARDUPILOT_SITL=../shared/ardupilot/arducopter \\
         python bench/real_campaign.py [--encounters 30] [--workers 2] [--out real-campaign]
@@ -42,8 +43,8 @@ def _init(instances) -> None:
     logging.basicConfig(level=logging.ERROR)
 
 
-def _task(i: int, way: str, speedup: float) -> dict:
-    return fly_real(i, way, MODELS, speedup=speedup, instance=_INSTANCE)
+def _task(i: int, way: str, speedup: float, keep: Path) -> dict:
+    return fly_real(i, way, MODELS, speedup=speedup, instance=_INSTANCE, keep=keep)
 
 
 def read(path: Path) -> list[dict]:
@@ -132,7 +133,8 @@ def main() -> int:
             instances.put(n + 1)  # -I 1.., leaving 0 (port 5760) to other users
         t0 = time.monotonic()
         with ProcessPoolExecutor(args.workers, initializer=_init, initargs=(instances,)) as ex:
-            futures = {ex.submit(_task, i, w, args.speedup): (i, w) for i, w in todo}
+            futures = {ex.submit(_task, i, w, args.speedup, out / "truth"): (i, w)
+                       for i, w in todo}  # fmt: skip
             for n, fut in enumerate(as_completed(futures), 1):
                 i, w = futures[fut]
                 try:

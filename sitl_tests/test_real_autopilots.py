@@ -323,3 +323,27 @@ def test_companion_starts_and_flies_through_30_percent_loss_each_way(tmp_path):
     audit = audit_file(log).summary()  # this flight's log: the only one in the file
     assert_audited(audit, stats.uploads, [json.loads(line) for line in log.open()])
     assert relay.dropped["up"] > 20 and relay.dropped["down"] > 100
+
+
+def test_a_close_encounter_three_ways_against_arducopter(tmp_path):
+    """``bench/real_campaign.py``'s comparison on one encounter, the campaign's 57 (a fixed-wing
+    from the model crossing at 83 degrees, 46 m/s, placed 5 m from the straight mission): flown
+    unequipped, with ArduPilot's own ADS-B avoidance, and with the companion, each against an
+    ArduCopter of its own. The straight flight comes within the protected radius; AP_Avoidance
+    engages (AVOID_ADSB) on that threat; the companion keeps the radius with every upload
+    audited. Separations from the autopilot's own GLOBAL_POSITION_INT."""
+    _needs("ardupilot")
+    from companion.apps.campaign.pair import MODELS
+    from companion.apps.campaign.real import WAYS, fly_real
+
+    rec = {way: fly_real(57, way, MODELS, speedup=SPEEDUP, keep=tmp_path) for way in WAYS}
+    for way, r in rec.items():
+        print(f"{way}: HMD {r['real_hmd_m']:.0f} m, VMD {r['real_vmd_m']:.0f} m, NMAC "
+              f"{r['real_nmac']}, AVOID_ADSB entries {r['avoid_entries']}")  # fmt: skip
+        assert r["real_reached"], (way, r)
+    radius = CompanionConfig().planning.protected_radius_m
+    assert rec["unequipped"]["real_loss_radius"] and rec["unequipped"]["avoid_entries"] == 0
+    assert rec["ap_avoidance"]["avoid_entries"] >= 1
+    co = rec["companion"]
+    assert not co["real_loss_radius"] and co["real_hmd_m"] >= radius
+    assert co["replans"] >= 1 and co["audit_failed"] == 0 and co["audit_passed"] == co["uploads"]

@@ -1,7 +1,7 @@
 """One encounter flown twice on the simulated autopilot: unequipped and equipped.
 
-Both flights are the same mission, from home to a goal ``StraightMission().north_m`` north at
-30 m and 10 m/s, landing there, against the same intruder: an encounter drawn from an MIT LL
+Both flights are the same mission, from home to a goal ``MISSION.north_m`` (800 m) north at 30 m
+and 10 m/s, landing there, against the same intruder: an encounter drawn from an MIT LL
 model (``sitl_tests.sim.encounters``), written as a recording of its truth at the track's 0.1 s
 and played by the sim's ``replay`` traffic, which reports it as ADSB_VEHICLE with the sim's
 report rate and noise (``ADSB``: 1 Hz, 5 m, 5 m, 0.5 m/s, as bench/campaign.py's intruders) and
@@ -48,7 +48,12 @@ from sitl_tests.sim.encounters import Encounter, StraightMission
 from sitl_tests.sim.lockstep import LockstepTimebase
 from sitl_tests.sim.server import SimThread
 
-MISSION = StraightMission()
+# The straight flight as the sim flies it (measured on its truth, from the take-off command the
+# intruder's times count from): climbing at 2.5 m/s to 30 m, AUTO, accelerating, and cruising
+# north at 10 m/s from 15.15 s on. Encounters are placed against it, so that the unequipped
+# flight meets the intruder as the pairing drew it (StraightMission's default 8 s climb-out puts
+# it 72 m behind: the realised HMDs were off the target by up to that).
+MISSION = StraightMission(climb_s=15.15)
 GOAL_ENU_M = (0.0, MISSION.north_m)
 ADSB = {"rate_hz": 1.0, "pos_noise_m": 5.0, "alt_noise_m": 5.0, "vel_noise_mps": 0.5}
 ADSB_LIST_RADIUS_M = 10_000.0  # the autopilot forwards traffic this far (ArduPilot's default: 2 km)

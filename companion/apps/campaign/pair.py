@@ -2,8 +2,9 @@
 
 ``fly_pair(i, models)`` is the campaign's unit of work (one Ray task): encounter ``i`` of the
 campaign uses model ``models[i % len(models)]`` and encounter id ``i`` (the sampler's seed with
-the model's name), and the sim's seed ``i``; the same ``i`` gives the same record on any
-machine (lock-step, seeded), apart from the cost fields (``*wall_s``, ``*cpu_s``, ``node``).
+the model's name, placed against ``flights.MISSION``), and the sim's seed ``i``; the same ``i``
+gives the same record on any machine (lock-step, seeded), apart from the cost fields
+(``COST_FIELDS``).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from typing import Any
 from companion.apps.campaign import metrics as mx
 from companion.apps.campaign.flights import (
     GOAL_ENU_M,
+    MISSION,
     Flight,
     fly_equipped,
     fly_unequipped,
@@ -113,7 +115,7 @@ def fly_pair(i: int, models: tuple[str, ...] = MODELS, cfg: CompanionConfig | No
     wall0 = time.monotonic()
     ru0 = resource.getrusage(resource.RUSAGE_SELF)
     eid, model = encounter_of(i, models)
-    enc = sample_encounter(eid, model)
+    enc = sample_encounter(eid, model, MISSION)
     with tempfile.TemporaryDirectory(prefix=f"ccrrt-enc{i}-") as tmp:
         wd = Path(tmp)
         traffic = write_traffic(enc, wd)

@@ -20,6 +20,7 @@ physics at ``speedup``): unlike the sim's, these flights are not repeatable to t
 
 from __future__ import annotations
 
+import shutil
 import sys
 import tempfile
 import time
@@ -30,6 +31,7 @@ from typing import Any
 from companion.apps.campaign.flights import (
     ADSB_LIST_RADIUS_M,
     GOAL_ENU_M,
+    MISSION,
     Flight,
     fly_straight,
     write_traffic,
@@ -99,18 +101,25 @@ def _fly(way: str, traffic: Path, cfg: CompanionConfig, seed: int, wd: Path, spe
 
 
 def fly_real(i: int, way: str, models: tuple[str, ...], cfg: CompanionConfig | None = None,
-             speedup: float = 5.0, instance: int | None = None,
-             max_s: float = 600.0) -> dict[str, Any]:  # fmt: skip
+             speedup: float = 5.0, instance: int | None = None, max_s: float = 600.0,
+             keep: Path | None = None) -> dict[str, Any]:  # fmt: skip
     """Encounter ``i`` of the campaign flown one way against ArduCopter: its record (the same
-    fields as the sim campaign's, prefixed ``real_``), AP_Avoidance's time in AVOID_ADSB."""
+    fields as the sim campaign's, prefixed ``real_``), AP_Avoidance's time in AVOID_ADSB.
+    ``keep``: a folder for the flight's truth (``<i>-<way>.jsonl``) and the companion's event
+    log (``<i>-<way>.events.jsonl``), to look at or measure again."""
     if way not in WAYS:
         raise ValueError(f"way must be one of {', '.join(WAYS)}, got {way!r}")
     cfg = cfg or CompanionConfig()
     eid, model = encounter_of(i, models)
-    enc = sample_encounter(eid, model)
+    enc = sample_encounter(eid, model, MISSION)
     with tempfile.TemporaryDirectory(prefix=f"ccrrt-real{i}-{way}-") as tmp:
         wd = Path(tmp)
         fl = _fly(way, write_traffic(enc, wd), cfg, eid, wd, speedup, instance, max_s)
+        if keep is not None:
+            keep.mkdir(parents=True, exist_ok=True)
+            shutil.copy(wd / "truth.jsonl", keep / f"{i}-{way}.jsonl")
+            if (wd / "events.jsonl").exists():
+                shutil.copy(wd / "events.jsonl", keep / f"{i}-{way}.events.jsonl")
     rec = {"i": i, "model": model, "way": way, "weight": enc.weight,
            "target_hmd_m": enc.target.hmd_m, "target_vmd_m": enc.target.vmd_m}  # fmt: skip
     rec |= flight_fields("real", fl, cfg)
