@@ -21,6 +21,7 @@ import numpy as np
 from companion.apps.campaign import metrics as mx
 
 EVENTS = (("nmac", "NMAC"), ("lowc", "LoWC"), ("loss_radius", "loss of radius"))
+TOP = 1.5  # the ratio plot's top
 
 
 def _groups(records: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
@@ -125,22 +126,25 @@ def plot(records: list[dict[str, Any]], path: Path, n_boot: int = 2000) -> None:
             r = s[name]["ratios"][key]
             x = k + (j - (len(names) - 1) / 2) * 0.18
             if np.isfinite(r.value):
-                hi = r.high if np.isfinite(r.high) else 10.0
+                hi = min(r.high, TOP)  # an interval open above is drawn to the top, marked
                 a.errorbar(x, r.value, yerr=[[r.value - r.low], [hi - r.value]], fmt="o",
                            color=f"C{j}", capsize=4, label=name if k == 0 else None)  # fmt: skip
+                if r.high > TOP:
+                    a.annotate("", (x, TOP), (x, TOP - 0.08), color=f"C{j}",
+                               arrowprops={"arrowstyle": "->", "color": f"C{j}"})  # fmt: skip
     a.axhline(1.0, color="grey", lw=0.8, ls="--")
     a.set_xticks(range(len(EVENTS)), [label for _, label in EVENTS])
     a.set_ylabel("equipped / unequipped (weighted), 95 % CI")
     a.set_title("risk ratios")
-    a.set_yscale("symlog", linthresh=0.1)
+    a.set_ylim(0.0, TOP)
     if a.get_legend_handles_labels()[0]:
         a.legend()
     a = ax[0, 1]
     for j, m in enumerate(sorted({r["model"] for r in records})):
         rs = [r for r in records if r["model"] == m and r["eq_hmd_m"] is not None
               and r["uneq_hmd_m"] is not None]  # fmt: skip
-        a.scatter([r["uneq_hmd_m"] for r in rs], [r["eq_hmd_m"] for r in rs], s=12,
-                  color=f"C{j}", label=m, alpha=0.7)  # fmt: skip
+        a.scatter([max(r["uneq_hmd_m"], 1.0) for r in rs], [max(r["eq_hmd_m"], 1.0) for r in rs],
+                  s=12, color=f"C{j}", label=m, alpha=0.7)  # fmt: skip
     lim = [1.0, 3000.0]
     a.plot(lim, lim, color="grey", lw=0.8)
     for v, label in ((mx.NMAC_M[0], "NMAC"), (mx.LOWC_M[0], "LoWC")):
@@ -151,7 +155,7 @@ def plot(records: list[dict[str, Any]], path: Path, n_boot: int = 2000) -> None:
     a.set_yscale("log")
     a.set_xlim(lim)
     a.set_ylim(lim)
-    a.set_xlabel("unequipped: horizontal miss distance (m)")
+    a.set_xlabel("unequipped: horizontal miss distance (m; under 1 m drawn at 1)")
     a.set_ylabel("equipped: horizontal miss distance (m)")
     a.set_title("miss distance, per encounter")
     a.legend()
