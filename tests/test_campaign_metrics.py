@@ -5,12 +5,14 @@ and a campaign folder resumed."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from companion.apps.campaign import engine
 from companion.apps.campaign import metrics as mx
+from companion.config import CompanionConfig
 
 
 def _pass(hmd_m: float, vmd_m: float, speed_mps: float = 50.0, dt_s: float = 0.1):
@@ -94,7 +96,8 @@ def test_strata_are_resampled_each_on_its_own():
 
 
 def test_a_campaign_folder_is_resumed_and_refuses_other_settings(tmp_path):
-    settings = engine.settings_of(("rotorcraft", "fwse"), None, 400.0)
+    cfg = CompanionConfig()
+    settings = engine.settings_of(("rotorcraft", "fwse"), cfg, 400.0)
     engine.check_settings(tmp_path, settings)
     with (tmp_path / engine.RESULTS).open("w") as f:
         for i in (0, 2, 3):
@@ -104,4 +107,7 @@ def test_a_campaign_folder_is_resumed_and_refuses_other_settings(tmp_path):
     assert [r["i"] for r in engine.read_results(tmp_path)] == [0, 2, 3]
     engine.check_settings(tmp_path, settings)  # the same settings: fine
     with pytest.raises(ValueError, match="max_s"):
-        engine.check_settings(tmp_path, engine.settings_of(("rotorcraft", "fwse"), None, 300.0))
+        engine.check_settings(tmp_path, engine.settings_of(("rotorcraft", "fwse"), cfg, 300.0))
+    other = replace(cfg, planning=replace(cfg.planning, protected_radius_m=30.0))
+    with pytest.raises(ValueError, match="config_sha256"):
+        engine.check_settings(tmp_path, engine.settings_of(("rotorcraft", "fwse"), other, 400.0))

@@ -55,7 +55,10 @@ def main(argv: list[str] | None = None, prog: str | None = None, command: str | 
     from companion.apps.campaign.pair import MODELS
     from sitl_tests.sim.encounters import MODELS as SHIPPED
 
-    p = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog=prog, description=__doc__.splitlines()[0].split(": ", 1)[1],
+        epilog=f"{prog} report DIR: the table and the plots of DIR's records",
+    )  # fmt: skip
     p.add_argument("--encounters", type=int, required=True, help="encounters 0..N-1")
     p.add_argument("--out", required=True, help="folder of the records (resumed when it has some)")
     p.add_argument("--models", nargs="+", default=list(MODELS), choices=sorted(SHIPPED))
@@ -78,7 +81,7 @@ def main(argv: list[str] | None = None, prog: str | None = None, command: str | 
     folder = Path(args.out)
     models = tuple(args.models)
     try:
-        engine.check_settings(folder, engine.settings_of(models, args.config, args.max_s))
+        engine.check_settings(folder, engine.settings_of(models, cfg, args.max_s))
     except ValueError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2

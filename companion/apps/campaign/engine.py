@@ -2,10 +2,10 @@
 
 ``DIR/results.jsonl`` holds one JSON line per finished pair (``pair.record``); a campaign run
 again with the same ``DIR`` flies only the pairs it lacks, so a run that stopped is resumed by
-running it again (a line cut short by the stop is ignored and flown again). ``DIR/campaign.json``
-holds what the records depend on (models, the companion's configuration file, the flight
-limit): a second run with other settings is refused rather than mixed in. A pair whose task
-failed is written to ``DIR/errors.jsonl`` (and flown again next time).
+running it again (a line cut short by the stop is ignored and flown again).
+``DIR/campaign.json`` holds what the records depend on (models, the companion's configuration,
+the flight limit): a second run with other settings is refused rather than mixed in. A pair
+whose task failed is written to ``DIR/errors.jsonl`` (and flown again next time).
 
 Ray (``ray.init()``): on this machine's cores by default (``workers`` of them), or on a running
 cluster with ``address`` (``ray start --head`` / ``ray start --address``, README). One task per
@@ -16,6 +16,7 @@ loads the planner's compiled kernels once.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import time
@@ -169,8 +170,11 @@ def run_on_ray(folder: Path, ids: list[int], models: tuple[str, ...], cfg: Compa
     return failed
 
 
-def settings_of(models: tuple[str, ...], config: str | None, max_s: float) -> dict[str, Any]:
-    return {"models": list(models), "config": config, "max_s": max_s}
+def settings_of(models: tuple[str, ...], cfg: CompanionConfig, max_s: float) -> dict[str, Any]:
+    """What a campaign's records depend on: the models, the companion's whole configuration
+    (a digest of it: a file edited between two runs is another campaign), the flight limit."""
+    digest = hashlib.sha256(repr(cfg).encode()).hexdigest()[:16]
+    return {"models": list(models), "config_sha256": digest, "max_s": max_s}
 
 
 __all__ = ["MODELS", "Progress", "check_settings", "read_results", "run_in_process",
