@@ -84,6 +84,10 @@ def test_the_weighted_ratio_and_its_paired_bootstrap_interval():
     # no unequipped event: no ratio
     none = mx.weighted_ratio(w, eq & False, un & False, n_boot=10)
     assert not np.isfinite(none.value)
+    # no equipped event: a ratio of 0, its interval the counts' exact one, not a point
+    zero = mx.weighted_ratio(w[:50], np.zeros(50, bool), np.arange(50) < 7, n_boot=200)
+    assert zero.value == 0.0 and zero.low == 0.0
+    assert zero.high == pytest.approx((1 - 0.025 ** (1 / 7)) / 0.025 ** (1 / 7))  # 0.70
 
 
 def test_strata_are_resampled_each_on_its_own():

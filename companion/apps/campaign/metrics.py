@@ -18,7 +18,11 @@ flights of an encounter resampled together, within each model's set when several
 the percentile interval of the ratio over ``n_boot`` resamples, which keeps the pairing and the
 weights' spread and asks nothing of the ratio's distribution. A resample whose denominator is
 zero has no ratio: it is counted as an infinite one (the interval's top is then infinite when
-more than 2.5 % of them are).
+more than 2.5 % of them are). The bootstrap of a count of zero is a point (no resample has an
+event), so the interval given is the wider of it and the exact conditional interval of the two
+counts (Clopper-Pearson on the equipped share of all events, turned into a ratio p / (1 - p),
+as for a ratio of two Poisson counts; unweighted): 0 equipped NMACs against 7 unequipped ones
+is a ratio of 0 with an interval up to 0.70, not 0-0.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.stats import binomtest
 
 FT_M = 0.3048
 NMAC_M = (500 * FT_M, 100 * FT_M)
@@ -183,8 +188,21 @@ def weighted_ratio(weights: Sequence[float], equipped: Sequence[bool], unequippe
     low, high = (
         np.quantile(boots, [0.025, 0.975], method="inverted_cdf") if n_boot else (np.nan, np.nan)
     )
+    c_low, c_high = count_ratio_ci(int(eq.sum()), int(un.sum()))
+    if n_boot and np.isfinite(c_low):
+        low, high = min(low, c_low), max(high, c_high)
     return Ratio(value, float(low), float(high), int(eq.sum()), int(un.sum()),
                  float(np.dot(w, eq)), float(np.dot(w, un)), n)  # fmt: skip
+
+
+def count_ratio_ci(n_equipped: int, n_unequipped: int) -> tuple[float, float]:
+    """The exact 95 % interval of a ratio of two counts, conditional on their sum (module
+    docstring); (nan, nan) when both are zero."""
+    total = n_equipped + n_unequipped
+    if total == 0:
+        return np.nan, np.nan
+    ci = binomtest(n_equipped, total).proportion_ci(0.95, method="exact")
+    return tuple(p / (1.0 - p) if p < 1.0 else np.inf for p in (ci.low, ci.high))
 
 
 def weighted_mean_ci(weights: Sequence[float], x: Sequence[float], n_boot: int = 2000,
