@@ -19,10 +19,10 @@ the percentile interval of the ratio over ``n_boot`` resamples, which keeps the 
 weights' spread and asks nothing of the ratio's distribution. A resample whose denominator is
 zero has no ratio: it is counted as an infinite one (the interval's top is then infinite when
 more than 2.5 % of them are). The bootstrap of a count of zero is a point (no resample has an
-event), so the interval given is the wider of it and the exact conditional interval of the two
-counts (Clopper-Pearson on the equipped share of all events, turned into a ratio p / (1 - p),
-as for a ratio of two Poisson counts; unweighted): 0 equipped NMACs against 7 unequipped ones
-is a ratio of 0 with an interval up to 0.70, not 0-0.
+event), so when either count is zero the interval is the exact one of the discordant pairs
+instead (no encounter then has the event in both flights: Clopper-Pearson on the equipped
+share of the encounters with an event, turned into a ratio p / (1 - p); unweighted): 0 equipped
+NMACs against 7 unequipped ones is a ratio of 0 with an interval up to 0.70, not 0-0.
 """
 
 from __future__ import annotations
@@ -188,16 +188,15 @@ def weighted_ratio(weights: Sequence[float], equipped: Sequence[bool], unequippe
     low, high = (
         np.quantile(boots, [0.025, 0.975], method="inverted_cdf") if n_boot else (np.nan, np.nan)
     )
-    c_low, c_high = count_ratio_ci(int(eq.sum()), int(un.sum()))
-    if n_boot and np.isfinite(c_low):
-        low, high = min(low, c_low), max(high, c_high)
+    if n_boot and (eq.sum() == 0) != (un.sum() == 0):  # a zero count: no pair has both
+        low, high = count_ratio_ci(int(eq.sum()), int(un.sum()))
     return Ratio(value, float(low), float(high), int(eq.sum()), int(un.sum()),
                  float(np.dot(w, eq)), float(np.dot(w, un)), n)  # fmt: skip
 
 
 def count_ratio_ci(n_equipped: int, n_unequipped: int) -> tuple[float, float]:
-    """The exact 95 % interval of a ratio of two counts, conditional on their sum (module
-    docstring); (nan, nan) when both are zero."""
+    """The exact 95 % interval of a ratio of two counts of events in different encounters,
+    conditional on their sum (module docstring); (nan, nan) when both are zero."""
     total = n_equipped + n_unequipped
     if total == 0:
         return np.nan, np.nan
