@@ -193,9 +193,14 @@ def test_a_timed_mission_is_flown_as_timed(sitl, flavor):
     finally:
         link.close()
     t, north, east, speed = (np.array(x) for x in zip(*track, strict=True))
-    # The hover: time spent within 5 m of the vertex at 100 m, almost still.
-    near = (np.abs(north - 100.0) < 5.0) & (np.abs(east) < 5.0) & (speed < 1.0)
-    hovered = float(np.sum(np.diff(t)[near[:-1]]))
+    # The hold, from where each autopilot starts its timer until the vehicle moves on (its last
+    # near-still sample within 5 m of the vertex at 100 m): ArduCopter once its S-curve has
+    # reached the vertex (verify_nav_wp: still), PX4 on entering the 3 m acceptance radius
+    # (mission_block: still braking; counting only the still samples gave 8.99 s once).
+    near = np.hypot(north - 100.0, east) < 5.0
+    still = np.flatnonzero(near & (speed < 1.0))
+    arrive = np.flatnonzero(np.hypot(north - 100.0, east) < 3.0) if flavor == "px4" else still
+    hovered = float(t[still[-1]] - t[arrive[0]])
     # Steady speeds in the middle of each leg after the vertex (away from its ends).
     slow_leg = (north > 140.0) & (north < 210.0)
     fast_leg = (north > 300.0) & (north < 360.0)

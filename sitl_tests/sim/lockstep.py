@@ -79,6 +79,7 @@ class LockstepTimebase:
         self._wall0: float | None = None
         self._granted_ms = 0  # the last grant sent
         self._sent_at_ack = -1  # the link's sent count when that grant was answered
+        self._answered = 0  # grants answered (a sync moves no clock, a joiner waits on this)
         self.grants = 0
         self.skipped = 0
 
@@ -121,8 +122,8 @@ class LockstepTimebase:
     def _join_grant(self) -> None:
         """Wait until the grant another thread is waiting for has been answered."""
         with self._cond:
-            t_ms = self._t_ms
-            self._cond.wait_for(lambda: self._t_ms != t_ms, timeout=0.05)  # wall s
+            n = self._answered
+            self._cond.wait_for(lambda: self._answered != n, timeout=0.05)  # wall s
 
     def sleep(self, duration_s: float) -> None:
         end_ms = self._t_ms + round(max(duration_s, 0.0) * 1000.0)
@@ -173,7 +174,10 @@ class LockstepTimebase:
             self._pace(target_ms)
             if (target_ms // STEP_MS == self._granted_ms // STEP_MS
                     and link.sent == self._sent_at_ack):  # fmt: skip
-                self._t_ms = target_ms  # nothing to step, nothing to answer (module docstring)
+                with self._cond:  # nothing to step, nothing to answer (module docstring)
+                    self._t_ms = target_ms
+                    self._answered += 1
+                    self._cond.notify_all()
                 self.skipped += 1
                 return
             self._granted_ms = max(self._granted_ms, target_ms)
@@ -203,6 +207,7 @@ class LockstepTimebase:
             with self._cond:
                 self._t_ms = target_ms
                 self._sent_at_ack = link.sent
+                self._answered += 1
                 self._cond.notify_all()
 
     def _pace(self, target_ms: int) -> None:
