@@ -63,8 +63,10 @@ def _armed(hb) -> bool:
 @pytest.mark.parametrize("flavor", ["ardupilot", "px4"])
 def test_fly_mission_in_auto(start_sim, client_factory, tmp_path, flavor):
     truth = tmp_path / "truth.jsonl"
+    # The flight in the frame of a fixed home: PX4's, moving with its estimate until arming,
+    # would shift the truth's ENU by up to 2 m (test_companion_home.py covers that).
     sim = start_sim("--flavor", flavor, "--speedup", "40", "--gps-fix-s", "6",
-                    "--truth", str(truth))  # fmt: skip
+                    "--truth", str(truth), "--fixed-home")  # fmt: skip
     c = client_factory(sim.port)
     c.connect()
     refused = 4 if flavor == "ardupilot" else 1

@@ -178,7 +178,7 @@ class Commands:
         change_mode = int(p[1]) & 1
         alt = p[6]
         if math.isnan(alt):
-            alt_amsl = v.home_lla[2] + v.pos[2]
+            alt_amsl = v.origin_lla[2] + v.pos[2]
         elif frame in mi.RELATIVE_FRAMES and self.flavor.name != "px4":
             alt_amsl = v.home_lla[2] + alt
         else:

@@ -24,7 +24,9 @@ Sources:
   (MPC_XY_CRUISE 5 m/s, MPC_ACC_HOR 3 m/s/s, MPC_Z_V_AUTO_UP 3 m/s, MPC_Z_V_AUTO_DN 1.5 m/s,
   MPC_LAND_SPEED 0.7 m/s, NAV_ACC_RAD 2 m, MIS_TAKEOFF_ALT 2.5 m, RTL_RETURN_ALT 60 m).
   ``src/modules/mavlink/mavlink_main.cpp`` configures the ADSB_VEHICLE stream at unlimited rate in
-  MAVLINK_MODE_NORMAL, so PX4 forwards traffic without a request.
+  MAVLINK_MODE_NORMAL, so PX4 forwards traffic without a request. Measured on the PX4 1.15
+  SITL: disarmed, a new HOME_POSITION at its position estimate about every 0.2 s (149 in 28 s),
+  fixed at arming (``estimate_update_s``; the walk in ``estimate.py``).
 - The MAVLink mission protocol page (https://mavlink.io/en/services/mission.html, "Timeouts and
   Retries"): default timeout 1500 ms, 250 ms for mission items, 5 retries. The default
   re-request interval of both flavours (``--rerequest-s`` unset) is those 250 ms.
@@ -117,6 +119,9 @@ class Flavor:
     auto_takeoff_on_ground: bool  # AUTO/Mission starts a take-off from the ground by itself
     guided_speed_mps: float  # speed of a reposition / GUIDED target when none is given
     disarm_idle_s: float  # armed on the ground without taking off: disarms after this long
+    # PX4, disarmed: a new position estimate, and the home with it, this often (s; None: the
+    # home stays put). sitl_tests/sim/estimate.py
+    estimate_update_s: float | None
     version: tuple[int, int, int]
 
     def custom_mode(self, mode: str) -> int:
@@ -197,6 +202,7 @@ ARDUPILOT = Flavor(
     auto_takeoff_on_ground=False,  # needs throttle or AUTO_OPTIONS 2 (measured)
     guided_speed_mps=10.0,  # WPNAV_SPEED, whatever speed the mission set (measured)
     disarm_idle_s=10.0,  # DISARM_DELAY
+    estimate_update_s=None,
     version=(4, 7, 0),
 )
 
@@ -232,6 +238,7 @@ PX4 = Flavor(
     auto_takeoff_on_ground=True,
     guided_speed_mps=5.0,  # MPC_XY_CRUISE
     disarm_idle_s=10.0,  # COM_DISARM_PRFLT
+    estimate_update_s=0.2,  # 149 HOME_POSITION in 28 s disarmed (measured, 1.15 SITL)
     version=(1, 15, 0),
 )
 

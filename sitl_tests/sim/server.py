@@ -30,6 +30,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from sitl_tests.sim import lockstep
 from sitl_tests.sim import traffic as tr
 from sitl_tests.sim.commands import Commands
+from sitl_tests.sim.estimate import EstimateWander
 from sitl_tests.sim.faults import FaultChannel, FaultSpec, parse_faults
 from sitl_tests.sim.fence import (
     fence_items,
@@ -153,6 +154,12 @@ def build_parser(prog: str | None) -> argparse.ArgumentParser:
         help="a minimal foreign autopilot: no answer to the parameter protocol, nor to FENCE "
         "or RALLY mission transfers, and no SYSTEM_TIME",
     )
+    ap.add_argument(
+        "--fixed-home",
+        action="store_true",
+        help="px4 flavour: keep the home put while disarmed (by default it follows the "
+        "wandering position estimate until arming, as the real PX4 1.15's does)",
+    )
     ap.add_argument("--log", help="also write the log to this file")
     ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING"))
     return ap
@@ -239,6 +246,9 @@ class Sim:
             self.fence_change = (float(at), path)
         self.breached = False
         rng_hostile = np.random.default_rng(rng.integers(2**63))
+        rng_estimate = np.random.default_rng(rng.integers(2**63))  # drawn last: the others keep
+        if not args.fixed_home:  # their streams of before
+            self.vehicle.wander = EstimateWander(rng_estimate)
         self.flood = None if faults.flood is None else Flood(*faults.flood, rng_hostile)
         self.traffic = tr.Traffic([])
         if args.traffic:

@@ -144,7 +144,7 @@ class Telemetry:
                 int(round(lat * 1e7)),
                 int(round(lon * 1e7)),
                 int(round(alt * 1000)),
-                int(round(v.pos[2] * 1000)),
+                int(round((v.pos[2] - v.home[2]) * 1000)),
                 int(round(v.vel[1] * 100)),
                 int(round(v.vel[0] * 100)),
                 int(round(-v.vel[2] * 100)),

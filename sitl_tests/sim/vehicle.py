@@ -1,8 +1,12 @@
 """The simulated multicopter: point-mass kinematics, flight modes, arming and mission execution.
 
-Frames and units: position and velocity in ENU metres (m/s) relative to home (``u`` is height
-above home); time in sim seconds. Geodesy (ENU <-> WGS84) with pymap3d, home as the ENU origin and
-altitudes AMSL taken as ellipsoidal heights (the sim has no geoid).
+Frames and units: position and velocity in ENU metres (m/s) from the sim's origin (``--home``,
+``origin_lla``); time in sim seconds. Geodesy (ENU <-> WGS84) with pymap3d, altitudes AMSL taken
+as ellipsoidal heights (the sim has no geoid). The vehicle's home (``home``, ENU) is the origin,
+except in the PX4 flavour: there, while disarmed, the position (the vehicle's estimate; the sim
+keeps no other) wanders about where the vehicle rests and the home follows it, fixed at arming
+(``sitl_tests/sim/estimate.py``). Relative altitudes are above that home, and in flight the
+ground is at the home's height.
 
 Guidance (``_track``): the vehicle flies straight legs between waypoints. Along the leg its
 speed follows ``min(cruise, sqrt(v_end^2 + 2 a d))`` (d: distance to the switch point), across
@@ -26,6 +30,7 @@ import numpy as np
 import pymap3d
 
 from sitl_tests.sim import mission_items as mi
+from sitl_tests.sim.estimate import EstimateWander
 from sitl_tests.sim.flavors import Flavor
 
 CORNER_OVERSHOOT_M = 2.0
@@ -57,12 +62,18 @@ class Vehicle:
     def __init__(
         self,
         flavor: Flavor,
-        home_lla: tuple[float, float, float],
+        origin_lla: tuple[float, float, float],
         items: Callable[[], list[mi.MissionItem]],
         gps_fix_s: float = 2.0,
     ) -> None:
         self.flavor = flavor
-        self.home_lla = home_lla
+        self.origin_lla = origin_lla
+        self.home = np.zeros(3)  # ENU m; see the module docstring
+        self.home_lla = origin_lla
+        # the estimate's walk, disarmed, in a flavour with estimate_update_s (None: home put)
+        self.wander: EstimateWander | None = None
+        self.offset = np.zeros(3)  # the estimate's offset (ENU m) from where the vehicle rests
+        self.next_estimate_s = 0.0
         self._items = items
         self.gps_fix_s = gps_fix_s
         self.pos = np.zeros(3)
@@ -97,12 +108,12 @@ class Vehicle:
 
     # ---- geodesy ----------------------------------------------------------------------------
     def enu_to_lla(self, enu: np.ndarray) -> tuple[float, float, float]:
-        lat0, lon0, h0 = self.home_lla
+        lat0, lon0, h0 = self.origin_lla
         lat, lon, h = pymap3d.enu2geodetic(enu[0], enu[1], enu[2], lat0, lon0, h0)
         return float(lat), float(lon), float(h)
 
     def lla_to_enu(self, lat: float, lon: float, alt_amsl: float) -> np.ndarray:
-        lat0, lon0, h0 = self.home_lla
+        lat0, lon0, h0 = self.origin_lla
         return np.array(pymap3d.geodetic2enu(lat, lon, alt_amsl, lat0, lon0, h0), dtype=float)
 
     def item_target(self, item: mi.MissionItem) -> np.ndarray:
@@ -113,7 +124,7 @@ class Vehicle:
             alt_amsl = item.z
         if item.x == 0 and item.y == 0:
             target = self.pos.copy()
-            target[2] = alt_amsl - self.home_lla[2]
+            target[2] = alt_amsl - self.origin_lla[2]
             return target
         return self.lla_to_enu(item.lat_deg, item.lon_deg, alt_amsl)
 
@@ -191,6 +202,28 @@ class Vehicle:
         self.vel[:] = 0.0
         self.landing = False
         self._text("Disarming motors")
+        self.next_estimate_s = self.t_s  # PX4: the home follows the estimate again
+
+    def _wander(self) -> None:
+        """PX4 flavour, disarmed with a fix: every ``estimate_update_s`` the position estimate
+        takes a step of its walk about where the vehicle rests, and the home (sent at once as
+        HOME_POSITION) moves with it."""
+        interval = self.flavor.estimate_update_s
+        if self.wander is None or interval is None or not self.gps_ok or not self.landed:
+            return
+        if self.t_s < self.next_estimate_s - 1e-9:
+            return
+        self.next_estimate_s = self.t_s + interval
+        rest = self.pos - self.offset
+        self.offset = self.wander.step(self.offset)
+        self.pos[:] = rest + self.offset
+        self.set_home(self.pos)
+
+    def set_home(self, enu: np.ndarray) -> None:
+        """Move the home to ``enu`` (ENU m) and tell it (HOME_POSITION)."""
+        self.home = np.array(enu, dtype=float)
+        self.home_lla = self.enu_to_lla(self.home)
+        self.events.append(("home",))
 
     def set_mode(self, mode: str) -> int:
         if mode not in self.flavor.modes:
@@ -346,7 +379,7 @@ class Vehicle:
 
     def _takeoff_to(self, alt_rel_m: float) -> None:
         target = self.pos.copy()
-        target[2] = max(alt_rel_m, self.pos[2])
+        target[2] = max(self.home[2] + alt_rel_m, self.pos[2])
         self.hold = target
         self.leg = None
         self.vertical_only = True
@@ -395,8 +428,8 @@ class Vehicle:
                 # AUTO_OPTIONS has bit 2; disarmed after DISARM_DELAY (measured).
                 self.hold = self.pos.copy()
                 return
-            alt = target[2] if item.command == mi.NAV_TAKEOFF else max(target[2], 2.5)
-            self._takeoff_to(alt)
+            alt_rel = target[2] - self.home[2]
+            self._takeoff_to(alt_rel if item.command == mi.NAV_TAKEOFF else max(alt_rel, 2.5))
             return
         if item.command == mi.NAV_RETURN_TO_LAUNCH:
             self.rtl_phase = "climb"
@@ -543,8 +576,8 @@ class Vehicle:
         vz_old = self.vel[2]
         self.vel[2] = vz_old + dvz
         self.pos[2] += 0.5 * (vz_old + self.vel[2]) * dt
-        if self.pos[2] <= 0.0 and self.vel[2] <= 0.0:
-            self.pos[2] = 0.0
+        if self.pos[2] <= self.home[2] and self.vel[2] <= 0.0:
+            self.pos[2] = self.home[2]
             self.vel[2] = 0.0
 
     def step(self, dt: float) -> None:
@@ -552,6 +585,7 @@ class Vehicle:
         self.t_s += dt
         if not self.armed:
             self.vel[:] = 0.0
+            self._wander()
             return
         if self.landed and not self.vertical_only:
             self.vel[:] = 0.0
@@ -560,7 +594,8 @@ class Vehicle:
         self._guidance(dt)
         if self.landed:
             return
-        if self.pos[2] <= 0.0 and self.vel[2] <= 0.0 and (self.landing or self._descending_mode()):
+        landed = self.pos[2] <= self.home[2] and self.vel[2] <= 0.0
+        if landed and (self.landing or self._descending_mode()):
             self._touch_down()
 
     def _descending_mode(self) -> bool:
@@ -590,7 +625,7 @@ class Vehicle:
         if self.vertical_only:
             self._apply_horizontal(np.zeros(2), self.flavor.accel_mps2, dt)
             self._apply_vertical(self.hold[2], dt)
-            if self.pos[2] > 0.05:
+            if self.pos[2] > self.home[2] + 0.05:
                 self.landed = False
             if abs(self.hold[2] - self.pos[2]) < 0.3:
                 self.vertical_only = False
@@ -609,15 +644,16 @@ class Vehicle:
                 self.flavor.accel_mps2,
                 dt,
             )
-            rate = self.flavor.land_speed_mps if self.pos[2] < 10.0 else self.flavor.descent_mps
-            self._apply_vertical(-1.0, dt, rate_mps=rate)
+            low = self.pos[2] - self.home[2] < 10.0
+            rate = self.flavor.land_speed_mps if low else self.flavor.descent_mps
+            self._apply_vertical(self.home[2] - 1.0, dt, rate_mps=rate)
             return
         if self.rtl_phase is not None:
             self._rtl(dt)
             return
         if self._descending_mode():
             self._apply_horizontal(np.zeros(2), self.flavor.accel_mps2, dt)
-            self._apply_vertical(-1.0, dt, rate_mps=LOITER_NO_RC_DESCENT_MPS)
+            self._apply_vertical(self.home[2] - 1.0, dt, rate_mps=LOITER_NO_RC_DESCENT_MPS)
             return
         if self.mode == "AUTO" and self.wait_until_s is not None:
             self._track(Leg(self.hold, self.hold), dt)
@@ -649,18 +685,18 @@ class Vehicle:
         self._track(Leg(self.hold, self.hold), dt)
 
     def _rtl(self, dt: float) -> None:
-        home = np.zeros(3)
-        alt = max(self.pos[2], self.rtl_alt_m)
+        home = self.home
+        alt = max(self.pos[2], home[2] + self.rtl_alt_m)
         if self.rtl_phase == "climb":
             self._apply_horizontal(np.zeros(2), self.flavor.accel_mps2, dt)
             self._apply_vertical(alt, dt)
             if abs(alt - self.pos[2]) < 0.5:
                 self.rtl_phase = "return"
-                self.leg = Leg(self.pos.copy(), np.array([0.0, 0.0, self.pos[2]]), 0.0, 1.0)
+                self.leg = Leg(self.pos.copy(), np.array([*home[:2], self.pos[2]]), 0.0, 1.0)
         elif self.rtl_phase == "return":
             self._track(self.leg, dt)
             if np.linalg.norm(self.pos[:2] - home[:2]) < 1.0 and np.linalg.norm(self.vel) < 0.5:
                 self.rtl_phase = None
                 self.leg = None
                 self.landing = True
-                self.hold = np.array([0.0, 0.0, 0.0])
+                self.hold = home.copy()
