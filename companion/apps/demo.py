@@ -188,6 +188,7 @@ def run_demo(
     lockstep: bool = True,
     autopilot: str = "sim",
     pace: bool = False,
+    on_start: Callable[[int], None] | None = None,
 ) -> tuple[dict, list[dict], list[dict], np.ndarray]:
     """Run one flight: a named scenario, or a DemoScenario whose ``traffic`` is a file name in
     sitl_tests/sim/scenarios or a path. Returns (summary, truth records, events, goal ENU).
@@ -196,8 +197,10 @@ def run_demo(
     or a real one, "ardupilot-sitl" / "px4-sitl" (``sitl_tests.sim.autopilots``, at
     ``speedup``; traffic and truth from ``sitl_tests.sim.inject``). ``max_s``: timebase
     seconds (sim seconds in lock-step, else wall). ``on_done(port)`` runs after a flight on the
-    simulated autopilot, before it stops (to inspect the vehicle). ``pace``: in lock-step, no
-    faster than ``speedup`` (to watch it; the flight is the same at any pace).
+    simulated autopilot, before it stops (to inspect the vehicle); ``on_start(port)`` once it
+    listens, before the companion starts (in lock-step the sim has not moved yet: to listen
+    to it beside the companion). ``pace``: in lock-step, no faster than ``speedup`` (to watch
+    it; the flight is the same at any pace).
     """
     if autopilot not in AUTOPILOTS:
         raise ValueError(f"autopilot must be one of {', '.join(AUTOPILOTS)}, got {autopilot!r}")
@@ -218,7 +221,7 @@ def run_demo(
     first_line = _line_count(log_path) + 1  # the log may hold earlier flights: audit this one
     if autopilot == "sim":
         stats, events = _fly_sim(sc, traffic, truth_path, speedup, seed, cfg, workdir, faults,
-                                 rerequest_s, on_done, lockstep, goal, pace)  # fmt: skip
+                                 rerequest_s, on_done, lockstep, goal, pace, on_start)  # fmt: skip
     else:
         stats, events = _fly_real(autopilot.removesuffix("-sitl"), traffic, truth_path, speedup,
                                   seed, cfg, workdir, goal, sc.fence)  # fmt: skip
@@ -236,7 +239,7 @@ def _line_count(path: Path) -> int:
 
 
 def _fly_sim(sc, traffic, truth_path, speedup, seed, cfg, workdir, faults, rerequest_s, on_done,
-             lockstep, goal, pace) -> tuple[Stats, list[dict]]:  # fmt: skip
+             lockstep, goal, pace, on_start=None) -> tuple[Stats, list[dict]]:  # fmt: skip
     home = ",".join(str(x) for x in DEFAULT_HOME)
     args = ["--flavor", sc.flavor, f"--home={home}", "--speedup", str(speedup), "--seed",
             str(seed), "--truth", str(truth_path)]  # fmt: skip
@@ -257,6 +260,8 @@ def _fly_sim(sc, traffic, truth_path, speedup, seed, cfg, workdir, faults, rereq
     sim, port = start_sim(args, workdir)
     link = None
     try:
+        if on_start is not None:
+            on_start(port)
         cfg = replace(cfg, link=replace(cfg.link, connect=f"udpout:127.0.0.1:{port}"))
         if lockstep:
             # Budgets in planner work (the same route on any machine); planned inline: the
