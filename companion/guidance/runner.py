@@ -440,15 +440,20 @@ class Companion:
     def observe(self, results: tuple[Result, ...] = ()) -> Observation:
         s = self.vehicle.state
         pos = self._position_enu()
-        pos[2] = s.alt_rel_m if s.alt_rel_m is not None else pos[2]
         now = self.clock.now_s()
-        self.manager.set_ownship(pos)
+        self.manager.set_ownship(pos)  # in the traffic's frame: U above the frame's origin
+        # The vehicle's relative altitudes start at its home, which need not be the origin:
+        # PX4 moves its home with its position estimate until arming (README, "Found on the
+        # real PX4 (1.15 SITL) about home"), so this follows HOME_POSITION.
+        home_up = float(self.frame.to_enu(*s.home)[2]) if s.home is not None else 0.0
+        pos[2] = s.alt_rel_m if s.alt_rel_m is not None else pos[2] - home_up  # U above home
         self.manager.prune(now)
         p = self.cfg.planning
         dist = float(np.hypot(*(self.ctx.goal_enu_m - pos[:2])))
         horizon = 3.0 * dist / p.cruise_speed_mps + 60.0
+        band_up_m = (home_up, home_up + p.alt_rel_m)  # from the ground to route altitude
         picture = self.manager.picture(
-            now, horizon, (0.0, p.alt_rel_m), p.protected_radius_m, p.committed_horizon_s
+            now, horizon, band_up_m, p.protected_radius_m, p.committed_horizon_s
         )
         self._note_confirmed(picture.track_ids, now)
         with self._report_lock:
