@@ -35,12 +35,14 @@ POSITION_ITEMS = (16, 21, 22)  # NAV_WAYPOINT, NAV_LAND, NAV_TAKEOFF
 
 
 class _Listener:
-    """A second client of the sim: every HOME_POSITION it sends, as (time_usec, lat, lon, alt)
-    in degrees and metres AMSL. Registered (its heartbeat) before the companion's first grant,
+    """A second client of the sim: every HOME_POSITION it sends, as (time_usec, lat, lon, alt),
+    and every GLOBAL_POSITION_INT of the vehicle, as (time_boot_ms, lat, lon, alt, relative
+    alt), in degrees and metres. Registered (its heartbeat) before the companion's first grant,
     so in lock-step it hears the sim from its first step."""
 
     def __init__(self) -> None:
         self.homes: list[tuple[int, float, float, float]] = []
+        self.positions: list[tuple[int, float, float, float, float]] = []
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._conn = None
@@ -55,8 +57,15 @@ class _Listener:
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            m = self._conn.recv_match(type="HOME_POSITION", blocking=True, timeout=0.2)
-            if m is not None and m.get_srcSystem() == 1:
+            m = self._conn.recv_match(
+                type=["HOME_POSITION", "GLOBAL_POSITION_INT"], blocking=True, timeout=0.2
+            )
+            if m is None or m.get_srcSystem() != 1:
+                continue  # intruders have sysids of their own
+            if m.get_type() == "GLOBAL_POSITION_INT":
+                self.positions.append((m.time_boot_ms, m.lat * 1e-7, m.lon * 1e-7,
+                                       m.alt * 1e-3, m.relative_alt * 1e-3))  # fmt: skip
+            else:
                 self.homes.append((m.time_usec, m.latitude * 1e-7, m.longitude * 1e-7,
                                    m.altitude * 1e-3))  # fmt: skip
 
@@ -109,6 +118,14 @@ def test_px4_moves_its_home_until_arming_and_the_companion_keeps_one_frame(tmp_p
     assert len(fixed) >= 10  # the 0.5 Hz stream in flight
     final = heard.homes[int(np.flatnonzero(during)[0])][1:]
     assert np.abs(fixed - fixed[0]).max() < 0.02  # 1e-7 degree steps: about 1 cm
+    # Disarmed, the vehicle reports the position its home is at (relative altitude 0).
+    t_pos = np.array([p[0] * 1e-3 for p in heard.positions])
+    pos_enu = np.array([origin.to_enu(*p[1:4]) for p in heard.positions])
+    on_ground = (t_pos >= t_home[0]) & (t_pos < t_arm - 0.1 - 1e-3)
+    assert on_ground.sum() >= 10
+    latest = np.searchsorted(t_home, t_pos[on_ground] + 0.01) - 1  # the home then (ms clocks)
+    assert np.abs(pos_enu[on_ground] - home_enu[latest]).max() < 0.02
+    assert all(heard.positions[k][4] == 0.0 for k in np.flatnonzero(on_ground))
     # set where the vehicle was at arming (it then climbs straight up)
     took_off = next(r["ownship"]["enu_m"] for r in truth if r["ownship"]["armed"])
     assert np.hypot(*(fixed[0][:2] - took_off[:2])) < 0.02
