@@ -139,16 +139,35 @@ def start_ardupilot(
 ) -> Sitl:
     """ArduCopter SITL in ``workdir`` (quad "+", parameters wiped, ``params`` added to the
     defaults), its SERIAL0 and SERIAL2 listening on TCP. ``instance`` (``-I N``, ports
-    5760 + 10 N ...): the first free one unless given (programs that start several at once give
-    each its own, so that two do not pick the same free one)."""
+    5760 + 10 N ...): the first free one unless given, the next when another process took its
+    ports between the look and ArduCopter's bind (programs that start several at once give
+    each its own)."""
     binary = ardupilot_binary()
     workdir.mkdir(parents=True, exist_ok=True)
-    if instance is None:
-        instance = next(
-            (n for n in range(10) if all(_port_free(5760 + 10 * n + k) for k in (0, 2, 3))), None
-        )
-    if instance is None:
-        raise RuntimeError("no free ArduPilot SITL instance (TCP ports 5760-5853 busy)")
+    if instance is not None:
+        return _start_ardupilot(binary, workdir, speedup, home, params, ready_timeout_s, instance)
+    free = [n for n in range(10) if all(_port_free(5760 + 10 * n + k) for k in (0, 2, 3))]
+    for n in free:
+        try:
+            return _start_ardupilot(binary, workdir, speedup, home, params, ready_timeout_s, n)
+        except _PortTaken:
+            continue  # another process took that instance's ports after the look: the next
+    raise RuntimeError("no free ArduPilot SITL instance (TCP ports 5760-5853 busy)")
+
+
+class _PortTaken(RuntimeError):
+    """ArduCopter could not bind its instance's ports (taken since they were seen free)."""
+
+
+def _start_ardupilot(
+    binary: Path,
+    workdir: Path,
+    speedup: float,
+    home: tuple[float, float, float],
+    params: dict[str, float] | None,
+    ready_timeout_s: float,
+    instance: int,
+) -> Sitl:
     defaults = [str(binary.parent / "copter.parm")]
     if params:
         extra = workdir / "extra.parm"
@@ -172,7 +191,10 @@ def start_ardupilot(
     while not (_listening(base) and _listening(base + 3)):
         if proc.poll() is not None or time.monotonic() > deadline:
             sitl.stop()
-            raise RuntimeError(f"ArduCopter SITL did not start: {sitl.log_text()[-2000:]}")
+            text = sitl.log_text()
+            if "bind failed" in text and "Address already in use" in text:
+                raise _PortTaken(f"instance {instance}: {text[-300:]}")
+            raise RuntimeError(f"ArduCopter SITL did not start: {text[-2000:]}")
         time.sleep(0.1)
     return sitl
 
