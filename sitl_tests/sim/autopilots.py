@@ -187,16 +187,21 @@ def _start_ardupilot(
         "ardupilot", proc, workdir, f"tcp:127.0.0.1:{base}", f"tcp:127.0.0.1:{base + 3}",
         signal.SIGTERM, log_path,
     )  # fmt: skip
+    # Ready when this process says it bound both ports (another instance listening on them
+    # would pass a connect test: two that picked the same free instance met that way).
+    bound = (f"SERIAL0 on TCP port {base}", f"SERIAL2 on TCP port {base + 3}")
     deadline = time.monotonic() + ready_timeout_s
-    while not (_listening(base) and _listening(base + 3)):
+    while True:
+        text = sitl.log_text()
+        if "bind failed" in text:
+            sitl.stop()
+            raise _PortTaken(f"instance {instance}: {text[-300:]}")
+        if all(b in text for b in bound) and _listening(base) and _listening(base + 3):
+            return sitl
         if proc.poll() is not None or time.monotonic() > deadline:
             sitl.stop()
-            text = sitl.log_text()
-            if "bind failed" in text and "Address already in use" in text:
-                raise _PortTaken(f"instance {instance}: {text[-300:]}")
             raise RuntimeError(f"ArduCopter SITL did not start: {text[-2000:]}")
         time.sleep(0.1)
-    return sitl
 
 
 def _px4_bin(px4: Path, workdir: Path) -> Path:
