@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import binomtest
 
+from companion.apps.campaign.metrics import closest_approaches, no_route_s
 from companion.apps.demo import DemoScenario, run_demo
 from companion.config import CompanionConfig, PlanningConfig
 from planner.chance import RISK_MODELS
@@ -182,21 +183,6 @@ def flown_m(truth: list[dict]) -> float:
     return float(np.linalg.norm(np.diff(own, axis=0), axis=1).sum()) if len(own) > 1 else 0.0
 
 
-def no_route_s(events: list[dict]) -> float:
-    """Vehicle seconds from each "no route" to the next checked upload (or the flight's end)."""
-    total, since = 0.0, None
-    for e in events:
-        t = e.get("t_vehicle_s")
-        if t is None:
-            continue
-        if e["event"] == "no_path" and since is None:
-            since = t
-        elif e["event"] == "upload" and e.get("checked") and since is not None:
-            total, since = total + t - since, None
-        last = t
-    return total + (last - since if since is not None else 0.0)
-
-
 def loss_samples(truth: list[dict], radius_m: float) -> tuple[int, int]:
     """(samples with some intruder within the protected radius, samples) while armed (on the
     ground before take-off too): a per-instant rate, beside the per-instant bound over each
@@ -210,20 +196,6 @@ def loss_samples(truth: list[dict], radius_m: float) -> tuple[int, int]:
         n += 1
         lost += int(bool(d) and min(d) < radius_m)
     return lost, n
-
-
-def closest_times(truth: list[dict]) -> dict[str, float]:
-    """Per intruder, the sim time of its closest horizontal approach while armed."""
-    best: dict[str, tuple[float, float]] = {}
-    for r in truth:
-        if not r["ownship"].get("armed"):
-            continue
-        own = np.asarray(r["ownship"]["enu_m"][:2])
-        for tid, intr in r["intruders"].items():
-            d = float(np.hypot(*(np.asarray(intr["enu_m"][:2]) - own)))
-            if d < best.get(tid, (np.inf, 0.0))[0]:
-                best[tid] = (d, r["t_sim_s"])
-    return {tid: t for tid, (_, t) in best.items()}
 
 
 def time_to_goal_s(truth: list[dict], events: list[dict], cfg: CompanionConfig) -> float | None:
@@ -265,7 +237,7 @@ def fly(
             for e in reversed(events)
             if e["event"] == "track_confirmed"
         },  # the first confirmation of each track
-        "closest_t_s": closest_times(truth),
+        "closest_t_s": {tid: t for tid, (_, t) in closest_approaches(truth).items()},
         "takeoff_s": next(
             (r["t_sim_s"] - r["traffic_t_s"] for r in truth if r.get("traffic_t_s") is not None),
             None,

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from companion.apps.campaign.metrics import closest_approaches
 from companion.apps.demo import DemoScenario, run_demo
 from companion.config import CompanionConfig
 from sitl_tests.audit_checks import assert_audited
@@ -75,15 +76,7 @@ def test_real_degraded_aircraft_are_obstacles_in_time_and_avoided(flight, tmp_pa
         if e["event"] == "track_confirmed":
             confirmed.setdefault(e["track"], e)
     takeoff = next(e["t_vehicle_s"] for e in events if e["event"] == "takeoff")
-    closest: dict[str, tuple[float, float]] = {}
-    for r in truth:
-        if not r["ownship"].get("armed"):
-            continue
-        own = np.asarray(r["ownship"]["enu_m"][:2])
-        for tid, intr in r["intruders"].items():
-            d = float(np.hypot(*(np.asarray(intr["enu_m"][:2]) - own)))
-            if d < closest.get(tid, (np.inf, 0.0))[0]:
-                closest[tid] = (d, r["t_sim_s"])
+    closest = closest_approaches(truth)
     lines = []
     for tid in meets:
         conf = confirmed.get(tid) or {"after_s": None, "reports": None}

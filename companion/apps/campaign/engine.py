@@ -112,15 +112,23 @@ def run_in_process(folder: Path, ids: Iterable[int], models: tuple[str, ...],
     for i in ids:
         try:
             rec = fly_pair(i, models, cfg, max_s)
-        except Exception as exc:  # a failed pair is written down and flown again next time
+        except Exception as exc:
             log.exception("encounter %d failed", i)
-            _append(folder, "errors.jsonl", {"i": i, "error": repr(exc)})
-            failed += 1
-            continue
-        _append(folder, RESULTS, rec)
-        if on_record is not None:
-            on_record(rec)
+            rec = exc
+        failed += not _keep(folder, i, rec, on_record)
     return failed
+
+
+def _keep(folder: Path, i: int, rec: dict | Exception,
+          on_record: Callable[[dict], None] | None) -> bool:  # fmt: skip
+    """Write a finished pair's record, or its error (flown again next time); True for a record."""
+    if isinstance(rec, Exception):
+        _append(folder, "errors.jsonl", {"i": i, "error": repr(rec)})
+        return False
+    _append(folder, RESULTS, rec)
+    if on_record is not None:
+        on_record(rec)
+    return True
 
 
 def _quiet_worker() -> None:
@@ -157,14 +165,10 @@ def run_on_ray(folder: Path, ids: list[int], models: tuple[str, ...], cfg: Compa
                 i = pending.pop(ref)
                 try:
                     rec = ray.get(ref)
-                except Exception as exc:  # the task's error: written down, flown again later
+                except Exception as exc:  # the task's error
                     log.error("encounter %d failed: %s", i, exc)
-                    _append(folder, "errors.jsonl", {"i": i, "error": repr(exc)})
-                    failed += 1
-                    continue
-                _append(folder, RESULTS, rec)
-                if on_record is not None:
-                    on_record(rec)
+                    rec = exc
+                failed += not _keep(folder, i, rec, on_record)
     finally:
         ray.shutdown()
     return failed

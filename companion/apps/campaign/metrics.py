@@ -142,6 +142,21 @@ def no_route_s(events: list[dict]) -> float:
     return total + (last - since if since is not None else 0.0)
 
 
+def closest_approaches(truth: list[dict]) -> dict[str, tuple[float, float]]:
+    """Per intruder of a demo truth file's records, its closest horizontal approach while
+    armed: (distance m, sim s)."""
+    best: dict[str, tuple[float, float]] = {}
+    for r in truth:
+        if not r["ownship"].get("armed"):
+            continue
+        own = np.asarray(r["ownship"]["enu_m"][:2])
+        for tid, intr in r["intruders"].items():
+            d = float(np.hypot(*(np.asarray(intr["enu_m"][:2]) - own)))
+            if d < best.get(tid, (np.inf, 0.0))[0]:
+                best[tid] = (d, r["t_sim_s"])
+    return best
+
+
 @dataclass(frozen=True)
 class Ratio:
     """A weighted ratio, its bootstrap interval, and the counts behind it."""
