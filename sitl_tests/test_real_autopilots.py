@@ -405,10 +405,14 @@ def _ordinary_traffic(tmp_path: Path, geometry: str) -> str:
 
 
 def _time_to_goal_s(summary: dict, events: list[dict]) -> float:
-    """From the companion's first plan to the goal (vehicle s): a wait on the ground counts."""
+    """From the companion's first plan to the goal (vehicle s): the companion's wait on the
+    ground counts; the autopilot's own refusals to arm (pre-arm checks still failing, retried
+    after a pause: "start_refused") do not, since the no-traffic flight may not have met them."""
     plan = next(e["t_vehicle_s"] for e in events if e["event"] == "plan")
     takeoff = next(e["t_vehicle_s"] for e in events if e["event"] == "takeoff")
-    return takeoff - plan + summary["flight_time_s"]
+    refused = [e["t_vehicle_s"] for e in events if e["event"] == "start_refused"]
+    ready = min(refused) if refused else takeoff
+    return ready - plan + summary["flight_time_s"]
 
 
 def _ordinary_flight(tmp_path: Path, geometry: str | None) -> tuple[dict, list, list]:
