@@ -36,7 +36,7 @@ import numpy as np
 
 from companion.geodesy import EnuFrame
 from companion.mavlink.mission_items import MissionItem
-from planner.zones import Zone, zone_violation
+from planner.zones import Zone, path_in_zones, zone_arrays, zone_violation
 
 FENCE_POLYGON_INCLUSION = 5001
 FENCE_POLYGON_EXCLUSION = 5002
@@ -74,6 +74,13 @@ class Airspace:
         return zone_violation(
             self.zones, self.margin_m if margin_m is None else margin_m, point_enu_m
         )
+
+    def keeps_to(self, points_enu_m: np.ndarray) -> bool:
+        """The polyline (ENU m, horizontal) keeps to every zone at the check margin."""
+        if not self.zones:
+            return True
+        bundle = zone_arrays(self.zones, self.check_margin_m)
+        return path_in_zones(bundle, np.asarray(points_enu_m, float)[:, :2]) < 0
 
     def altitude_violation(self, alt_rel_m: float) -> str | None:
         """Why a route at ``alt_rel_m`` above home breaks the fence's maximum altitude (with

@@ -222,15 +222,24 @@ class ConstantVelocityObstacle:
     def mean_positions(self, times_s: np.ndarray) -> np.ndarray:
         """Means (T, 2) of position at planner times ``times_s`` (1-D): straight at the
         estimated velocity, or along the arc of ``turn_rate_rps``; stopped at ``mean_stop_s``."""
+        if self.turn_rate_rps != 0.0:
+            return self.arc_means(times_s, np.array([self.turn_rate_rps]))[0]
         t = times_s if self.mean_stop_s is None else np.minimum(times_s, self.mean_stop_s)
-        d = np.maximum(t - self.t0_s, 0.0)
+        return self.state[:2] + np.maximum(t - self.t0_s, 0.0)[:, None] * self.state[2:]
+
+    def arc_means(self, times_s: np.ndarray, rates_rps: np.ndarray) -> np.ndarray:
+        """Means (R, T, 2) of position at planner times ``times_s`` (T,) were the mean to fly
+        each of the turn rates ``rates_rps`` (R,; rad/s, 0 straight) instead of its own."""
+        t = times_s if self.mean_stop_s is None else np.minimum(times_s, self.mean_stop_s)
+        d = np.maximum(t - self.t0_s, 0.0)[None, :]
+        w = np.asarray(rates_rps, float)[:, None]
+        turning = w != 0.0
+        safe_w = np.where(turning, w, 1.0)
+        # The integral of the velocity rotated by w s over s in [0, d] (d itself when w = 0).
+        a = np.where(turning, np.sin(safe_w * d) / safe_w, d)
+        b = np.where(turning, (1.0 - np.cos(safe_w * d)) / safe_w, 0.0)
         v = self.state[2:]
-        w = self.turn_rate_rps
-        if w == 0.0:
-            return self.state[:2] + d[:, None] * v
-        # The integral of the velocity rotated by w s over s in [0, d].
-        a, b = np.sin(w * d) / w, (1.0 - np.cos(w * d)) / w
-        return self.state[:2] + np.column_stack([a * v[0] - b * v[1], b * v[0] + a * v[1]])
+        return self.state[:2] + np.stack([a * v[0] - b * v[1], b * v[0] + a * v[1]], axis=-1)
 
     def shifted(self, shift_s: float) -> ConstantVelocityObstacle:
         """The same obstacle on a planner clock that starts ``shift_s`` s later."""

@@ -403,6 +403,48 @@ def test_no_route_with_rally_and_no_safe_rally_point_holds_instead():
     assert not np.allclose(s.hold_point, (0.0, 380.0))
 
 
+def wide(t_s: float, at) -> TrafficPicture:
+    """An intruder hovering at ``at`` known only to 150 m: no hold within 400 m passes."""
+    cov = np.diag([150.0**2, 150.0**2, 1e-4, 1e-4])
+    parked = ConstantVelocityObstacle(np.array([*at, 0.0, 0.0]), cov, 0.0, radius=50.0,
+                                      name="icao:ABCDEF")  # fmt: skip
+    return TrafficPicture(t_s, (parked,), frozenset({"icao:ABCDEF"}))
+
+
+def test_with_no_hold_that_passes_the_vehicle_escapes_steers_again_and_plans_on_the_way():
+    ctx = context()
+    s, v = cruising(ctx)  # at (0, 100), flying north
+    pic = wide(30.0, (0.0, 150.0))
+    s, acts = decide(s, observe(30.0, v, pic), ctx)
+    for _ in range(4):  # the trigger's hold here, then plans that find nothing
+        (a,) = io(acts)
+        if isinstance(a, Hold) and s.escaping:
+            break
+        value = route([a.start_enu_m] * 2, 33.0, feasible=False) if isinstance(a, Plan) else None
+        s, acts = answer(s, ctx, 30.1, v, value=value, picture=pic)
+    no_path = [a.fields for a in acts if isinstance(a, Record) and a.event == "no_path"]
+    assert s.phase is Phase.NO_ROUTE and no_path[-1]["hold_checked"] is False and s.escaping
+    # The escape: as far from the intruder as a candidate goes (400 m, straight away from it).
+    (hold,) = io(acts)
+    assert np.allclose(hold.point_enu_m, [0.0, -300.0])
+    s, acts = answer(s, ctx, 30.2, v, picture=pic)
+    # The intruder is now south of the vehicle: the next attempt steers the escape north.
+    pic = wide(31.0, (0.0, -100.0))
+    s, acts = decide(s, observe(31.0, v, pic), ctx)
+    (hold,) = io(acts)
+    escape = [a.fields for a in acts if isinstance(a, Record) and a.event == "escape"]
+    assert isinstance(hold, Hold) and hold.point_enu_m[1] > 400.0 and escape
+    s, acts = answer(s, ctx, 31.1, v, picture=pic)
+    # The same picture: no new escape; the plan starts on the way there, a latency ahead.
+    s, acts = decide(s, observe(33.0, v, pic), ctx)
+    (plan,) = io(acts)
+    lead = ctx.cfg.loop.initial_latency_s * ctx.cfg.planning.cruise_speed_mps
+    assert isinstance(plan, Plan) and plan.kind == "replan"
+    assert np.isclose(np.hypot(*(plan.start_enu_m - v.pos_enu_m[:2])), lead)
+    assert plan.start_enu_m[1] > v.pos_enu_m[1]  # toward the escape point
+    assert plan.options[0][0] == pytest.approx(33.0 + ctx.cfg.loop.initial_latency_s, abs=0.01)
+
+
 def test_a_vehicle_the_pilot_flies_in_another_mode_is_not_held_nor_resumed():
     ctx = context()
     s, v = cruising(ctx, mode="LOITER")

@@ -40,9 +40,12 @@ def test_mission_route_flies_to_the_current_vertex_then_the_missions_timing():
     # 50 m at 10 m/s to (0, 100), its 5 s hover, 100 m at 5 m/s.
     assert np.allclose(points, [[0, 50], [0, 100], [0, 100], [100, 100]])
     assert np.allclose(times, [0.0, 5.0, 10.0, 30.0])
-    # A climb at the first point instead of the leg's flight time.
-    _, times = rt.mission_route(m, pos, seq_of(m, 1), 100.0, first_leg_s=7.0)
-    assert np.allclose(times, [0.0, 7.0, 12.0, 32.0])
+    # The rest of a climb (7 s) where the vehicle is, then the leg at its speed: the climb
+    # does not shorten the leg (it once replaced the leg's time, and a first leg of 800 m was
+    # checked as flown in the climb's 11 s: a conflict during the climb went unseen).
+    points, times = rt.mission_route(m, pos, seq_of(m, 1), 100.0, first_leg_s=7.0)
+    assert np.allclose(points, [[0, 50], [0, 50], [0, 100], [0, 100], [100, 100]])
+    assert np.allclose(times, [0.0, 7.0, 12.0, 17.0, 37.0])
     # No current item yet (seq < 0): from the mission's first vertex.
     points, _ = rt.mission_route(m, pos, -1, 100.0)
     assert np.allclose(points[1], [0.0, 0.0])

@@ -1,13 +1,22 @@
 """Where the safe action holds (companion/guidance/safe_action.py): the candidates in the
-order tried, and the choice among them, with a hand-made check of the approach and hover.
+order tried, and the choice among them, with a hand-made check of the approach and hover and
+of the escape; the escape's margin against a turning intruder.
 (The whole no-route decision is in tests/test_machine.py.)"""
 
 from __future__ import annotations
 
 import numpy as np
 
-from companion.guidance.route_planning import CheckedRoute, RouteCheck
-from companion.guidance.safe_action import hold_candidates, hold_point, rally_point
+from companion.guidance.route_planning import (
+    CheckedRoute,
+    EscapeRisk,
+    RouteCheck,
+    escape_risk,
+    risk_bound,
+    turn_rates,
+)
+from companion.guidance.safe_action import hold_candidates, hold_point, rally_point, replaces
+from planner.obstacles import ConstantVelocityObstacle
 
 NOWHERE = CheckedRoute(np.zeros((0, 2)), np.zeros(0), (), 0.05, "halfplane", 0.5, (), 0.0)
 
@@ -30,15 +39,91 @@ def test_hold_candidates_are_the_current_point_here_then_nearest_and_toward_the_
     assert len(hold_candidates(pos, goal, 10.0, None)) == 1 + 3 * 16
 
 
-def test_hold_point_is_the_first_candidate_that_passes_else_the_least_risky():
+def escape_by(risk_of):
+    """An escape check whose exposure is ``risk_of(point)`` s (None: leaves the airspace),
+    margin 0."""
+
+    def check(p):
+        r = risk_of(p)
+        return None if r is None else EscapeRisk(r, 0.0)
+
+    return check
+
+
+NEVER_FREE = check_by(lambda p: 0.5)
+
+
+def test_hold_point_is_the_first_candidate_that_passes_else_the_safest_escape():
     pos, goal = np.array([0.0, 0.0]), np.array([0.0, 800.0])
     # Everything within 150 m is unsafe: the first clear candidate is 200 m toward the goal.
-    point, safe = hold_point(pos, goal, 10.0, None, check_by(lambda p: float(np.hypot(*p) < 150)))
+    point, safe = hold_point(pos, goal, 10.0, None, check_by(lambda p: float(np.hypot(*p) < 150)),
+                             escape_by(lambda p: 0.0))  # fmt: skip
     assert safe and np.allclose(point, [0.0, 200.0])
-    # Nothing passes: the candidate with the smallest risk bound, reported as unchecked.
-    south_is_safer = check_by(lambda p: 0.5 + 1e-4 * p[1])
-    point, safe = hold_point(pos, goal, 10.0, None, south_is_safer)
+    # Nothing passes: the escape of least exposure, reported as unchecked.
+    point, safe = hold_point(
+        pos, goal, 10.0, None, NEVER_FREE, escape_by(lambda p: 0.5 + p[1] / 1e3)
+    )
     assert not safe and np.allclose(point, [0.0, -400.0])
+    # ... never one that leaves the airspace (here a disc of 150 m) ...
+    fenced = escape_by(lambda p: None if np.hypot(*p) > 150 else 0.5 + p[1] / 1e3)
+    point, _ = hold_point(pos, goal, 10.0, None, NEVER_FREE, fenced)
+    assert np.allclose(point, [0.0, -100.0])
+    # ... and here when every candidate would.
+    point, _ = hold_point(pos, goal, 10.0, None, NEVER_FREE, escape_by(lambda p: None))
+    assert np.allclose(point, pos)
+
+
+def test_an_escape_gives_way_only_to_a_clearly_safer_one():
+    assert replaces(EscapeRisk(3.8, 0.0), EscapeRisk(5.0, 0.0))
+    assert not replaces(EscapeRisk(4.1, 0.0), EscapeRisk(5.0, 0.0))  # not a fifth less
+    assert not replaces(EscapeRisk(0.0, 0.0), EscapeRisk(0.09, 0.0))  # not 0.1 s less
+    assert replaces(EscapeRisk(1.0, -1.0), EscapeRisk(1.0, -1.3))  # as exposed, more margin
+    assert not replaces(EscapeRisk(1.0, -1.2), EscapeRisk(1.0, -1.3))
+    pos, goal = np.array([0.0, 0.0]), np.array([0.0, 800.0])
+    current = np.array([100.0, 0.0])
+    slightly_safer_south = escape_by(lambda p: 4.5 if p[1] < -300 else 5.0)
+    point, _ = hold_point(pos, goal, 10.0, current, NEVER_FREE, slightly_safer_south)
+    assert point is current
+    safer_south = escape_by(lambda p: 3.0 + p[1] / 1e3 if p[1] < -300 else 5.0)
+    point, _ = hold_point(pos, goal, 10.0, current, NEVER_FREE, safer_south)
+    assert np.allclose(point, [0.0, -400.0])
+
+
+def test_the_escape_exposure_sees_the_turn_that_the_straight_prediction_misses():
+    """A rotorcraft at the origin flying north at 16 m/s, tracked to a few metres: straight,
+    it passes 90 m west of a hover at (90, 0), and the route's risk bound says so; in a right
+    turn (a 30-degree bank at the most: radius 45 m) it comes through that point within 9 s.
+    A hover there is exposed, one 400 m east is not, and one on the straight line is more
+    exposed than the one only the tighter turns reach (the prior weighs them less)."""
+    heli = ConstantVelocityObstacle(np.array([0.0, 0.0, 0.0, 16.0]),
+                                    np.diag([4.0, 4.0, 0.01, 0.01]), 0.0, radius=50.0)  # fmt: skip
+    rates, prior = turn_rates(heli)
+    assert 45.0 < 16.0 / rates.max() < 46.0 and len(rates) == 17
+    assert np.isclose(prior.sum(), 1.0) and prior.argmax() == 8 and rates[8] == 0.0
+    hover_s = np.array([0.0, 20.0])
+    on_the_arc, far = np.array([[90.0, 0.0]] * 2), np.array([[400.0, 0.0]] * 2)
+    assert risk_bound(on_the_arc, hover_s, [heli], 0.5) < 1e-6
+    arc = escape_risk(on_the_arc, hover_s, [heli], 0.5)
+    assert arc.exposure_s > 0.2 and arc.margin > 5.0  # the straight line misses it
+    assert escape_risk(far, hover_s, [heli], 0.5).exposure_s < 1e-6
+    on_the_line = escape_risk(np.array([[0.0, 200.0]] * 2), hover_s, [heli], 0.5)
+    assert on_the_line.exposure_s > arc.exposure_s
+    assert escape_risk(far, hover_s, [], 0.5) == EscapeRisk(0.0, float("inf"))
+
+
+def test_the_exposure_ranks_escapes_that_share_a_bad_present():
+    """The vehicle is inside an intruder's region now: the worst step is now for every escape
+    (a bound of 0.5), but the farther it gets and the sooner, the less exposed."""
+    parked = ConstantVelocityObstacle(np.array([0.0, 50.0, 0.0, 0.0]),
+                                      np.diag([150.0**2, 150.0**2, 1e-4, 1e-4]), 0.0,
+                                      radius=50.0)  # fmt: skip
+    here = np.array([0.0, 0.0])
+    exposures = []
+    for away in (0.0, 100.0, 400.0):
+        pts = np.array([here, [0.0, -away], [0.0, -away]])
+        times = np.array([0.0, max(away / 10.0, 1e-3), 70.0])
+        exposures.append(escape_risk(pts, times, [parked], 0.5).exposure_s)
+    assert exposures[0] > exposures[1] > exposures[2] > 0.0
 
 
 def test_rally_point_is_the_nearest_that_passes_the_current_one_first():

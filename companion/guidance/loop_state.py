@@ -193,6 +193,7 @@ class LoopState:
     replan: Replan | None = None
     candidate: Candidate | None = None
     hold_point: np.ndarray | None = None  # where the vehicle holds (accepted), if anywhere
+    escaping: bool = False  # the hold point is an escape: no hold passed the check
     stopped: bool = False  # the companion took the vehicle off its mission (hold, stop, RTL)
     retry_at_s: float = -math.inf  # earliest vehicle time for the next attempt
     failures: int = 0  # failed attempts in a row (growing pauses)

@@ -219,7 +219,9 @@ class _Decision(TakeoffRules):
             self.record("mission_started", mission_id=self.state.stats.mission_id)
         elif steps.name is StepName.RESUME:
             self.enter(Phase.CRUISE, "left the replan point on the new mission")
-            self.set(depart_s=None, hold_point=None, stopped=False, mission_started=True)
+            self.set(
+                depart_s=None, hold_point=None, escaping=False, stopped=False, mission_started=True
+            )
             self.record("depart", mission_id=self.state.stats.mission_id)
 
     # ---- ticks -------------------------------------------------------------------------------

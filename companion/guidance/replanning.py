@@ -188,6 +188,9 @@ class Replanning(SafeAction):
             return
         if self.obs.t_s < s.retry_at_s:
             return
+        if s.escaping and s.hold_point is not None and self.steer_escape():
+            return  # plan once the vehicle is on its way
+        s = self.state
         if s.replan is None:
             point = s.hold_point if s.hold_point is not None else self.pos.copy()
             held = s.hold_point is not None
@@ -195,6 +198,10 @@ class Replanning(SafeAction):
                                    self.obs.t_s + self.latency_s(), held=held))  # fmt: skip
         else:
             self.set(replan=replace(s.replan, attempts=s.replan.attempts + 1))
+        if s.escaping and s.hold_point is not None:
+            lead = self.obs.t_s + self.latency_s()
+            self.set(replan=replace(self.state.replan, point_enu_m=self.escape_start(),
+                                    earliest_s=lead, held=False))  # fmt: skip
         self.plan_replan()
 
     # ---- plans and uploads ------------------------------------------------------------------
@@ -253,7 +260,9 @@ class Replanning(SafeAction):
                 self.act(Hold(self.pos.copy()))
             return
         mission = a.mission
-        self.set(mission=mission, candidate=None, no_path_reported=False, failures=0)
+        self.set(
+            mission=mission, candidate=None, no_path_reported=False, failures=0, escaping=False
+        )
         self.stat(uploads=self.state.stats.uploads + 1, mission_id=mission.mission_id)
         uploaded = f"mission {mission.mission_id} on the vehicle"
         if a.kind == "initial":
@@ -311,7 +320,7 @@ class Replanning(SafeAction):
     # ---- holding and stopping ---------------------------------------------------------------
     def on_hold(self, a: Hold, r: Result) -> None:
         if not r.ok:
-            self.set(hold_point=None)
+            self.set(hold_point=None, escaping=False)
             self.record("hold_failed", error=r.error, point_enu_m=a.point_enu_m)
             self.stop_in_place()
             return
@@ -343,7 +352,7 @@ class Replanning(SafeAction):
         if a.mode == self.ap.rtl_mode:
             self.actions.append(Notify("ccrrt: route unsafe, cannot hold: RTL"))
             self.enter(Phase.NO_ROUTE, f"cannot hold: {a.mode}")
-            self.set(hold_point=None)
+            self.set(hold_point=None, escaping=False)
             return
         # Stopped where it is, after its braking distance: replan from there.
         point = self.pos + self.brake_distance_m() * self.heading()

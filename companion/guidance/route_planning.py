@@ -19,7 +19,7 @@ from scipy.stats import norm
 from companion.airspace import Airspace
 from companion.config import PlanningConfig
 from planner.chance import RiskModel, allocate_risk
-from planner.obstacles import ConstantVelocityObstacle, MixtureObstacle
+from planner.obstacles import MAX_TURN_RATE_RPS, ConstantVelocityObstacle, MixtureObstacle
 from planner.risk import RiskChecker
 from planner.rrt import PlannerConfig, plan_alternatives
 from planner.scenario import ScenarioError, build_scenario
@@ -219,11 +219,7 @@ def risk_bound(points: np.ndarray, times_s: np.ndarray, obstacles: list, dt_s: f
     """
     if not obstacles or len(points) < 2:
         return 0.0
-    n = max(2, int(math.ceil((times_s[-1] - times_s[0]) / dt_s)) + 1)
-    ts = np.linspace(times_s[0], times_s[-1], n)
-    xs = np.column_stack(
-        [np.interp(ts, times_s, points[:, 0]), np.interp(ts, times_s, points[:, 1])]
-    )
+    ts, xs = _steps(points, times_s, dt_s)
     total = 0.0
     for obs in obstacles:
         parts = (
@@ -235,14 +231,114 @@ def risk_bound(points: np.ndarray, times_s: np.ndarray, obstacles: list, dt_s: f
     return min(total, 1.0)
 
 
+def _steps(points: np.ndarray, times_s: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The route sampled every ``dt_s`` or less from its first time to its last: times (n,)
+    and horizontal positions (n, 2), ENU m."""
+    pts = np.asarray(points, float)[:, :2]
+    times_s = np.asarray(times_s, float)
+    n = max(2, int(math.ceil((times_s[-1] - times_s[0]) / dt_s)) + 1)
+    ts = np.linspace(times_s[0], times_s[-1], n)
+    return ts, np.column_stack(
+        [np.interp(ts, times_s, pts[:, 0]), np.interp(ts, times_s, pts[:, 1])]
+    )
+
+
 def _gaussian_bound(xs: np.ndarray, ts: np.ndarray, obs: ConstantVelocityObstacle) -> np.ndarray:
     """Per sampled step, the bound Q(m - r / sigma_min) of ``risk_bound`` for one Gaussian."""
+    return norm.sf(_margin(xs, ts, obs))
+
+
+ESCAPE_BANK_DEG = 30.0
+"""The bank of the tightest turn an escape is scored against: a coordinated turn at 30 deg
+bank, lateral acceleration g tan(30 deg) = 5.7 m/s^2, an ordinary turn for any aircraft (a
+rate-one turn at 60 m/s banks about 17 deg)."""
+
+TURN_FRACTIONS = np.arange(-8, 9) / 8.0
+"""The turns of ``turn_rates``, as fractions of the tightest (negative: right; 0: straight)."""
+TURN_PRIOR_SIGMA = 0.5
+"""Their prior weights: a normal density of the fraction with this std, normalised (straight
+the likeliest; a 30-deg-bank turn sustained over the whole horizon 7.4 times less likely). A
+prior, not a fit: it ranks escapes and claims no probability."""
+
+
+@dataclass(frozen=True)
+class EscapeRisk:
+    """How an escape is scored (``escape_risk``): ``exposure_s``, the seconds of the route
+    weighted by the bound on the chance of a loss of separation at each step under the turn
+    prior (a bound on the expected time inside an intruder's protected radius; lower is
+    safer), and ``margin``, the worst step's margin in sigmas under the predictions as tracked
+    (higher is safer: it ranks escapes of equal exposure)."""
+
+    exposure_s: float
+    margin: float
+
+    @property
+    def rank(self) -> tuple[float, float]:
+        """The order of escapes: the smallest first."""
+        return self.exposure_s, -self.margin
+
+
+def turn_rates(obs: ConstantVelocityObstacle) -> tuple[np.ndarray, np.ndarray]:
+    """The turn rates (rad/s) an escape scores one Gaussian at, with their prior weights: the
+    ``TURN_FRACTIONS`` of the rate of an ``ESCAPE_BANK_DEG`` turn at its estimated speed (at
+    most ``MAX_TURN_RATE_RPS``) either way, about its own rate (0 unless it turns), weighted by
+    ``TURN_PRIOR_SIGMA``: a fan of arcs from the straight line to the tightest ordinary turn."""
+    g_tan = 9.80665 * math.tan(math.radians(ESCAPE_BANK_DEG))
+    full = min(g_tan / max(float(np.hypot(*obs.state[2:])), 1e-6), MAX_TURN_RATE_RPS)
+    w = np.exp(-0.5 * (TURN_FRACTIONS / TURN_PRIOR_SIGMA) ** 2)
+    return obs.turn_rate_rps + TURN_FRACTIONS * full, w / w.sum()
+
+
+def escape_risk(
+    points_enu_m: np.ndarray,
+    times_s: np.ndarray,
+    obstacles: list[ConstantVelocityObstacle | MixtureObstacle],
+    dt_s: float,
+) -> EscapeRisk:
+    """An escape route (timed, ENU m on the obstacles' planner clock) scored against the
+    intruders and their turns: ``risk_bound``'s Boole bound at each step with each Gaussian
+    replaced by the mixture of its means flown at its ``turn_rates`` under their prior (same
+    covariance), summed over the steps times their length (the exposure), and the margin
+    z = m - r / sigma_min of ``risk_bound`` as tracked. The safe action escapes by it when no
+    motion passes the check: the straight prediction alone would let an escape dodge its line
+    into the arc of a turning aircraft; the worst case over the turns alone ranks nothing (a
+    fast aircraft's fan of arcs reaches every place an escape can go); and the worst step
+    alone ranks nothing when it is now (every escape starts where the vehicle is)."""
+    if not obstacles or len(points_enu_m) < 2:
+        return EscapeRisk(0.0, math.inf)
+    ts, xs = _steps(points_enu_m, times_s, dt_s)
+    risk, margin = np.zeros(len(ts)), math.inf
+    for obs in obstacles:
+        parts = (
+            zip(obs.weights, obs.components, strict=True)
+            if isinstance(obs, MixtureObstacle)
+            else [(1.0, obs)]
+        )
+        for w, g in parts:
+            rates, prior = turn_rates(g)
+            risk += w * (prior[:, None] * norm.sf(_margin(xs, ts, g, rates))).sum(axis=0)
+            margin = min(margin, float(_margin(xs, ts, g).min()))
+    step_s = (ts[-1] - ts[0]) / (len(ts) - 1)
+    return EscapeRisk(float(np.minimum(risk, 1.0).sum() * step_s), margin)
+
+
+def _margin(
+    xs: np.ndarray,
+    ts: np.ndarray,
+    obs: ConstantVelocityObstacle,
+    rates_rps: np.ndarray | None = None,
+) -> np.ndarray:
+    """Per sampled step, the margin m - r / sigma_min of ``risk_bound`` for one Gaussian (n,);
+    with ``rates_rps`` (R,), per rate its mean flown at that turn rate, same covariance (R, n)."""
     means, covs = obs.predict(ts)
-    d = xs - means
-    m = np.sqrt(np.einsum("ni,nij,nj->n", d, np.linalg.inv(covs), d))
+    inv = np.linalg.inv(covs)
     sigma_min = np.sqrt(np.linalg.eigvalsh(covs)[:, 0])
-    reach = m - obs.radius / sigma_min  # negative: x within r of the mean's region
-    return norm.sf(reach)
+    if rates_rps is None:
+        d = xs - means
+        return np.sqrt(np.einsum("ni,nij,nj->n", d, inv, d)) - obs.radius / sigma_min
+    d = xs[None] - obs.arc_means(ts, rates_rps)
+    m = np.sqrt(np.einsum("rni,nij,rnj->rn", d, inv, d))
+    return m - obs.radius / sigma_min  # negative: x within r of the mean's region
 
 
 def along_route(points_enu_m: np.ndarray, distance_m: float) -> tuple[np.ndarray, int]:

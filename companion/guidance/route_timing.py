@@ -43,20 +43,20 @@ def mission_route(
 ) -> Route:
     """The rest of ``mission`` as the vehicle at ``pos_enu_m`` will fly it from now: to the
     vertex it flies to while item ``mission_seq`` is current (the first one when < 0), at that
-    leg's speed, or in ``first_leg_s`` seconds when given (a climb at the first point); what is
-    left of its hold there; then the mission's own timing. ``at_vertex`` (mission id, vertex,
-    vehicle time of arrival): the vehicle holds at that vertex since then, so less of the hold
-    is left (vehicle time ``now_s``)."""
+    leg's speed, after ``first_leg_s`` seconds where it is when given (the rest of a climb
+    there); what is left of its hold there; then the mission's own timing. ``at_vertex``
+    (mission id, vertex, vehicle time of arrival): the vehicle holds at that vertex since then,
+    so less of the hold is left (vehicle time ``now_s``)."""
     k = mission.target_vertex(mission_seq) if mission_seq >= 0 else mission.first_vertex
     t_k = flight_s(pos_enu_m, mission.path_enu_m[k], mission.speed_into(k))
-    if first_leg_s is not None:
-        t_k = first_leg_s
-    pts, times = mission.timed_path(k, t_k)
+    climb = [] if first_leg_s is None else [first_leg_s]
+    pts, times = mission.timed_path(k, t_k + sum(climb))
     held = at_vertex
     if held is not None and held[:2] == (mission.mission_id, k) and mission.hold_at(k) > 0:
         spent = min(now_s - held[2], mission.hold_at(k))
         times = np.concatenate([times[:1], times[1:] - spent])
-    return np.vstack([pos_enu_m, pts]), np.concatenate([[0.0], times])
+    start = np.repeat(np.asarray(pos_enu_m, float)[None, :2], 1 + len(climb), axis=0)
+    return np.vstack([start, pts]), np.concatenate([[0.0], climb, times])
 
 
 def ground_route(mission: Mission, pos_enu_m: np.ndarray, lead_s: float) -> Route:

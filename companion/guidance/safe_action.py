@@ -1,6 +1,8 @@
 """The loop's safe action when no checked route exists (``loop.no_path_action``: hold at a
-point whose approach and a hover pass the check, fly to a rally point that does, or RTL), and
-stopping the vehicle when a hold is refused (``Autopilot.stop_modes``).
+point whose approach and a hover pass the check, fly to a rally point that does, or RTL), the
+escape when no hold passes (the motion that keeps farthest from the intruders and their turns,
+chosen again at each attempt, with plans from the way there), and stopping the vehicle when a
+hold is refused (``Autopilot.stop_modes``).
 
 ``hold_point`` and ``rally_point`` are pure: they take the candidates and a check of the
 approach and hover (``DecisionBase.hover_check``). Frames: ENU metres around home.
@@ -14,13 +16,16 @@ from dataclasses import replace
 
 import numpy as np
 
+from companion.guidance import route_timing as rt
 from companion.guidance.actions import Hold, Notify, SetMode
 from companion.guidance.decision_base import DecisionBase
 from companion.guidance.loop_state import Phase, StepName
-from companion.guidance.route_planning import RouteCheck
+from companion.guidance.route_planning import EscapeRisk, RouteCheck, escape_risk
 
 HoverCheck = Callable[[np.ndarray], RouteCheck]
 """The check of the straight approach to a point and a hover there (ENU m -> RouteCheck)."""
+EscapeCheck = Callable[[np.ndarray], EscapeRisk | None]
+"""The same route scored as an escape (``DecisionBase.escape_check``): None outside the airspace."""
 
 
 class SafeAction(DecisionBase):
@@ -43,25 +48,73 @@ class SafeAction(DecisionBase):
         if action == "rtl":
             self.record("no_path", reason=reason, action=action)
             if self.mode != self.ap.rtl_mode:
-                self.set(hold_point=None, replan=None)
+                self.set(hold_point=None, escaping=False, replan=None)
                 self.run_steps(StepName.STOP, [SetMode(self.ap.rtl_mode)])
             return
-        point = None
+        point, safe, action = self.safe_point(action)
+        self.record("no_path", reason=reason, action=action, hold_point_enu_m=point,
+                    hold_checked=safe)  # fmt: skip
+        self.hold_at(point, safe)
+
+    def safe_point(self, action: str) -> tuple[np.ndarray, bool, str]:
+        """Where the safe action takes the vehicle: a rally point that passes the check (for
+        "rally"), else ``hold_point``'s; whether it passed, and which it is."""
+        s = self.state
         if action == "rally":
             point = rally_point(self.pos, self.ctx.airspace.rally_enu_m, s.hold_point,
                                 self.hover_check)  # fmt: skip
-        if point is not None:
-            safe = True
-        else:
-            point, safe = hold_point(self.pos, self.ctx.goal_enu_m, self.speed, s.hold_point,
-                                     self.hover_check)  # fmt: skip
-            action = "hold"
-        self.record("no_path", reason=reason, action=action, hold_point_enu_m=point,
-                    hold_checked=safe)  # fmt: skip
-        if s.hold_point is None or not np.allclose(point, s.hold_point):
-            if self.state.replan is not None:
-                self.set(replan=replace(self.state.replan, point_enu_m=point, held=False))
-            self.act(Hold(point))
+            if point is not None:
+                return point, True, action
+        point, safe = hold_point(self.pos, self.ctx.goal_enu_m, self.speed, s.hold_point,
+                                 self.hover_check, self.escape_check)  # fmt: skip
+        return point, safe, "hold"
+
+    def hold_at(self, point: np.ndarray, safe: bool) -> bool:
+        """Send the vehicle to ``point`` unless it is going there (True when sent); an
+        unchecked one is an escape (``LoopState.escaping``)."""
+        s = self.state
+        self.set(escaping=not safe)
+        if s.hold_point is not None and np.allclose(point, s.hold_point):
+            return False
+        if s.replan is not None:
+            self.set(replan=replace(s.replan, point_enu_m=point, held=False))
+        self.act(Hold(point))
+        return True
+
+    def steer_escape(self) -> bool:
+        """While escaping, the escape chosen again from where the vehicle is now (the picture
+        has moved): True when it sent the vehicle somewhere new ("escape" event)."""
+        point, safe, _ = self.safe_point(self.cfg.loop.no_path_action)
+        before = self.state.hold_point
+        moved = self.hold_at(point, safe)
+        if moved:
+            self.record("escape", point_enu_m=point, checked=safe,
+                        from_enu_m=before)  # fmt: skip
+        return moved
+
+    def escape_start(self) -> np.ndarray:
+        """Where a plan made while escaping starts: the point on the way to the escape point
+        that the vehicle reaches a replan latency from now (ENU m); a plan from the escape
+        point itself would leave its approach, which failed the check, unplanned."""
+        to = self.state.hold_point - self.pos
+        dist = float(np.hypot(*to))
+        lead = self.latency_s() * self.speed
+        if dist <= lead or dist == 0.0:
+            return self.state.hold_point.copy()
+        return self.pos + (lead / dist) * to
+
+    def escape_check(self, point: np.ndarray) -> EscapeRisk | None:
+        """The straight approach from here to ``point`` at cruise speed and a hover there, to
+        the same horizon for every candidate (the farthest one's approach and a hover of
+        ``loop.hold_check_s``), scored as an escape against the picture now
+        (``escape_risk``); None when the approach leaves the airspace."""
+        horizon_s = max(HOLD_FLIGHTS_S) + self.cfg.loop.hold_check_s
+        hover_s = max(horizon_s - rt.flight_s(self.pos, point, self.speed), 0.0)
+        points, times_rel_s = rt.hover_route(self.pos, point, self.speed, hover_s)
+        if not self.ctx.airspace.keeps_to(points):
+            return None
+        obstacles = self.obs.picture.at(self.obs.t_s)
+        return escape_risk(points, times_rel_s, obstacles, self.cfg.planning.check_dt_s)
 
     def stop_in_place(self) -> None:
         """The hold was refused: the autopilot's other ways of stopping, in turn."""
@@ -87,6 +140,10 @@ def rally_point(
     return None
 
 
+HOLD_FLIGHTS_S = (10.0, 20.0, 40.0)
+"""The flight times (s at cruise speed) of the hold candidates away from here."""
+
+
 def hold_candidates(
     pos_enu_m: np.ndarray, goal_enu_m: np.ndarray, speed_mps: float, current: np.ndarray | None
 ) -> list[np.ndarray]:
@@ -98,11 +155,20 @@ def hold_candidates(
     candidates.append(pos_enu_m.copy())
     turns = sorted(range(16), key=lambda k: abs(((k * math.pi / 8) + math.pi) % (2 * math.pi)
                                                   - math.pi))  # fmt: skip
-    for dist in (10.0 * speed_mps, 20.0 * speed_mps, 40.0 * speed_mps):
+    for dist in (t * speed_mps for t in HOLD_FLIGHTS_S):
         for k in turns:
             ang = to_goal + k * math.pi / 8
             candidates.append(pos_enu_m + dist * np.array([math.cos(ang), math.sin(ang)]))
     return candidates
+
+
+def replaces(new: EscapeRisk, current: EscapeRisk) -> bool:
+    """An escape gives way to another only when that one is clearly safer: a fifth less
+    exposure and at least 0.1 s less, or as much and a quarter of a sigma more margin. No
+    dithering between near-equal points from one decision to the next."""
+    if new.exposure_s < 0.8 * current.exposure_s - 0.1:
+        return True
+    return new.exposure_s <= current.exposure_s and new.margin > current.margin + 0.25
 
 
 def hold_point(
@@ -111,16 +177,22 @@ def hold_point(
     speed_mps: float,
     current: np.ndarray | None,
     hover_check: HoverCheck,
+    escape_check: EscapeCheck,
 ) -> tuple[np.ndarray, bool]:
     """Where to hold while no route to the goal exists: the first of ``hold_candidates``
     whose approach and hover pass ``hover_check`` (with True): the current hold point, else
-    here, else the nearest such point, toward the goal first. When none passes, the candidate
-    with the smallest risk bound (with False)."""
-    best, best_risk = pos_enu_m.copy(), math.inf
-    for c in hold_candidates(pos_enu_m, goal_enu_m, speed_mps, current):
-        check = hover_check(c)
-        if check.free:
+    here, else the nearest such point, toward the goal first. When none passes, the escape
+    (with False): the candidate whose approach and hover ``escape_check`` ranks safest
+    against the intruders and their turns (the current point unless another ``replaces``
+    it), never one whose approach leaves the airspace (here when every one would)."""
+    candidates = hold_candidates(pos_enu_m, goal_enu_m, speed_mps, current)
+    for c in candidates:
+        if hover_check(c).free:
             return c, True
-        if check.risk < best_risk:
-            best, best_risk = c, check.risk
+    scored = [(r, c) for c in candidates if (r := escape_check(c)) is not None]
+    if not scored:
+        return pos_enu_m.copy(), False
+    best_r, best = min(scored, key=lambda rc: rc[0].rank)
+    if current is not None and scored[0][1] is current and not replaces(best_r, scored[0][0]):
+        return current, False
     return best, False
