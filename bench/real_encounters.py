@@ -21,7 +21,9 @@ report, the second when two velocities agree with their displacement; the time a
 2 s jitter). The simulated ArduPilot forwards no aircraft beyond its ADSB_LIST_RADIUS, as the
 real one does; it is set to 20 km here (2 km by default: a 90 m/s aircraft would first be
 heard 22 s before the meeting).
-An aircraft "invisible" is one not confirmed before its closest approach.
+An aircraft "invisible" is one not confirmed before its closest approach. A recording's
+placement is seeded with its place among all the recordings: ``--recording`` flies it as the
+full run does.
 """
 
 from __future__ import annotations
@@ -65,8 +67,10 @@ DEGRADATIONS: dict[str, dict] = {
 }
 
 
-def encounter(rec: Recording, spec: dict, rng: np.random.Generator):
-    """One encounter (module docstring) of ``rec`` degraded as ``spec`` says, or None."""
+def encounter(rec: Recording, spec: dict, seed: int):
+    """One encounter (module docstring) of ``rec`` degraded as ``spec`` says, or None; its
+    placement drawn from a Generator seeded with ``seed`` (``selected``)."""
+    rng = np.random.default_rng([seed, 7])
     keys = {k: v for k, v in spec.items() if k != "dropouts"}
     dropout = DROPOUT_S if spec.get("dropouts") == "before the meeting" else None
     # A dropout ends 10 s before the meeting: meet further along the route, so that the
@@ -74,6 +78,16 @@ def encounter(rec: Recording, spec: dict, rng: np.random.Generator):
     north = float(rng.uniform(550.0, 700.0) if dropout else rng.uniform(300.0, 500.0))
     return place_recording(rec, DATA / f"{rec.name}.json.gz", north, rng, MISSION, AFTER_S,
                            dropout, **keys)  # fmt: skip
+
+
+def selected(recs: list[Recording], names: list[str] | None) -> list[tuple[int, Recording]]:
+    """The recordings named (all of ``recs`` when None), each with its encounter's seed: its
+    index among all of ``recs``, not among those named, so that a recording flown alone or
+    with others meets the ownship where it does in the full run."""
+    unknown = sorted(set(names or ()) - {r.name for r in recs})
+    if unknown:
+        raise ValueError(f"--recording: no recording {', '.join(unknown)} in {DATA}")
+    return [(i, r) for i, r in enumerate(recs) if names is None or r.name in names]
 
 
 def score(enc: dict, run: dict) -> dict:
@@ -101,17 +115,18 @@ def main() -> int:
     logging.basicConfig(level=logging.ERROR)
     cfg = CompanionConfig()
     radius = cfg.planning.protected_radius_m
-    recs = [load_recording(f) for f in sorted(DATA.glob("*.json.gz"))]
-    if args.recording:
-        recs = [r for r in recs if r.name in args.recording]
+    try:
+        flights = selected([load_recording(f) for f in sorted(DATA.glob("*.json.gz"))],
+                           args.recording or None)  # fmt: skip
+    except ValueError as exc:
+        p.error(str(exc))
     ref = fly(None, 0, cfg, args.max_s)
     print(f"no traffic: {ref['time_s']:.1f} s, {ref['flown_m']:.0f} m flown", flush=True)
     runs: dict[str, list[dict]] = {}
     for name in args.degradation or DEGRADATIONS:
         runs[name] = []
-        for i, rec in enumerate(recs):
-            rng = np.random.default_rng([i, 7])
-            enc = encounter(rec, DEGRADATIONS[name], rng)
+        for i, rec in flights:
+            enc = encounter(rec, DEGRADATIONS[name], i)
             if enc is None:
                 print(f"  {name:15s} {rec.name}: no window to meet at", flush=True)
                 continue
