@@ -382,17 +382,20 @@ def _replay_intruder(d: dict, start: np.ndarray, folder: Path, where: str) -> In
     except ValueError as exc:
         raise ValueError(f"{where}: {exc}") from None
     start_s = _number(d, "start_s", 0.0, where)
-    times = start_s + rec.t_s
+    # The replay's own seconds, 0 = its first report (at start_s), for the truth and the
+    # reports alike: from_s need not be a report's time.
+    own_t = rec.t_s - rec.t_s[0]
+    times = start_s + own_t
     rng = np.random.default_rng(int(_number(d, "seed", 0, where)))
     pos, vel = start + rec.enu_m(), rec.vel_enu_mps()
-    rep_t, rep_pos, rep_vel = rec.t_s, pos, vel
+    rep_t, rep_pos, rep_vel = own_t, pos, vel
     if "rate_hz" in d:
         rate = _number(d, "rate_hz", 1.0, where)
         if rate <= 0.0:
             raise ValueError(f"{where}: 'rate_hz' must be > 0")
-        rep_t = np.arange(0.0, float(rec.t_s[-1]) + 1e-9, 1.0 / rate)
-        rep_pos = np.column_stack([np.interp(rep_t, rec.t_s, pos[:, i]) for i in range(3)])
-        rep_vel = np.column_stack([np.interp(rep_t, rec.t_s, vel[:, i]) for i in range(3)])
+        rep_t = np.arange(0.0, float(own_t[-1]) + 1e-9, 1.0 / rate)
+        rep_pos = np.column_stack([np.interp(rep_t, own_t, pos[:, i]) for i in range(3)])
+        rep_vel = np.column_stack([np.interp(rep_t, own_t, vel[:, i]) for i in range(3)])
     send, index, report_vel = replay_reports(rep_t, rep_vel, d, rng, where)
     report_pos = rep_pos[index]
     sigmas = [_number(d, k, 0.0, where) for k in ("pos_noise_m", "alt_noise_m", "vel_noise_mps")]

@@ -2,11 +2,12 @@
 ownship's mission, as the sim's ``replay`` intruder plays them.
 
 ``place_recording`` picks one of the recording's reports to meet at (the aircraft moving, the
-recording long enough before and after it, no gap over ``max_gap_s``), and shifts the recording
-(not rotated: its own shape and timing) so that at that report it is where the unequipped ownship
-(``StraightMission``) is at that time, at the mission's altitude. The recording starts at the
-ownship's take-off (traffic times "from take-off"): without avoidance every such encounter is a
-collision. Degradations (the replay keys of ``sitl_tests.sim.traffic``) go into the entry as
+recording long enough before and after it, no gap over ``max_gap_s``, the window's ends
+included), and shifts the recording (not rotated: its own shape and timing) so that at that
+report it is where the unequipped ownship (``StraightMission``) is at that time, at the mission's
+altitude. The recording's window starts at the ownship's take-off (traffic times "from
+take-off"; its first report within ``max_gap_s`` of it): without avoidance every such encounter
+is a collision. Degradations (the replay keys of ``sitl_tests.sim.traffic``) go into the entry as
 given; ``dropout_before_s`` puts a dropout of that length ending 10 s before the meeting.
 Frames: ENU metres from home, seconds.
 """
@@ -38,7 +39,8 @@ def meeting_row(
     max_gap_s: float = 30.0,
 ) -> int | None:  # fmt: skip
     """A report of ``rec`` to meet at: moving (over 3 m/s), with ``meet_s`` of the recording
-    before it and ``after_s`` after, no gap over ``max_gap_s`` in that window; None if none."""
+    before it and ``after_s`` after, no gap over ``max_gap_s`` in that window (its ends
+    included: the aircraft is heard from the window's start on); None if none."""
     t = rec.t_s
     ok = []
     for k in np.flatnonzero(np.nan_to_num(rec.gs_mps) > 3.0):
@@ -46,7 +48,7 @@ def meeting_row(
         if lo < t[0] or hi > t[-1]:
             continue
         inside = t[(t >= lo) & (t <= hi)]
-        if np.max(np.diff(inside), initial=0.0) <= max_gap_s:
+        if np.max(np.diff([lo, *inside, hi])) <= max_gap_s:
             ok.append(int(k))
     return int(rng.choice(ok)) if ok else None
 
@@ -74,17 +76,18 @@ def place_recording(
     meet = mission(np.array([meet_s]))[0]
     meet[2] = mission.alt_m
     start = meet - win.enu_m()[at]
+    first_s = float(win.t_s[0])  # the window's first report, seconds after from_s
     entry = {
         "kind": "replay",
         "recording": str(path),
         "from_s": from_s,
         "to_s": float(rec.t_s[k]) + after_s,
         "start_enu_m": [float(x) for x in start],
-        "start_s": 0.0,
+        "start_s": first_s,
         **replay_keys,
     }
-    if dropout_before_s is not None:
-        entry["dropouts"] = [[meet_s - 10.0 - dropout_before_s, dropout_before_s]]
+    if dropout_before_s is not None:  # in the replay's own seconds: 0 = its first report
+        entry["dropouts"] = [[meet_s - 10.0 - dropout_before_s - first_s, dropout_before_s]]
     traffic = {"times_from": "takeoff", "intruders": [entry]}
     icao = int(str(replay_keys["icao"]), 16) if "icao" in replay_keys else rec.icao
     return RecordedEncounter(traffic, f"icao:{icao:06X}", meet_s, tuple(float(x) for x in meet))
