@@ -316,8 +316,9 @@ def escape_risk(
         )
         for w, g in parts:
             rates, prior = turn_rates(g)
-            risk += w * (prior[:, None] * norm.sf(_margin(xs, ts, g, rates))).sum(axis=0)
-            margin = min(margin, float(_margin(xs, ts, g).min()))
+            z = _margin(xs, ts, g, rates)
+            risk += w * (prior[:, None] * norm.sf(z)).sum(axis=0)
+            margin = min(margin, float(z[len(rates) // 2].min()))  # at its own rate
     step_s = (ts[-1] - ts[0]) / (len(ts) - 1)
     return EscapeRisk(float(np.minimum(risk, 1.0).sum() * step_s), margin)
 
@@ -331,13 +332,11 @@ def _margin(
     """Per sampled step, the margin m - r / sigma_min of ``risk_bound`` for one Gaussian (n,);
     with ``rates_rps`` (R,), per rate its mean flown at that turn rate, same covariance (R, n)."""
     means, covs = obs.predict(ts)
-    inv = np.linalg.inv(covs)
+    if rates_rps is not None:
+        means = obs.arc_means(ts, rates_rps)
+    d = xs - means
+    m = np.sqrt(np.einsum("...ni,nij,...nj->...n", d, np.linalg.inv(covs), d))
     sigma_min = np.sqrt(np.linalg.eigvalsh(covs)[:, 0])
-    if rates_rps is None:
-        d = xs - means
-        return np.sqrt(np.einsum("ni,nij,nj->n", d, inv, d)) - obs.radius / sigma_min
-    d = xs[None] - obs.arc_means(ts, rates_rps)
-    m = np.sqrt(np.einsum("rni,nij,rnj->rn", d, inv, d))
     return m - obs.radius / sigma_min  # negative: x within r of the mean's region
 
 

@@ -51,6 +51,11 @@ class SafeAction(DecisionBase):
                 self.set(hold_point=None, escaping=False, replan=None)
                 self.run_steps(StepName.STOP, [SetMode(self.ap.rtl_mode)])
             return
+        if s.phase is Phase.NO_ROUTE and s.escaping and s.hold_point is not None:
+            # Escaping already: the next attempt chooses again (``steer_escape``), not this.
+            self.record("no_path", reason=reason, action="hold", hold_point_enu_m=s.hold_point,
+                        hold_checked=False)  # fmt: skip
+            return
         point, safe, action = self.safe_point(action)
         self.record("no_path", reason=reason, action=action, hold_point_enu_m=point,
                     hold_checked=safe)  # fmt: skip
