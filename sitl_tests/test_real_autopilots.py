@@ -375,12 +375,10 @@ def test_a_close_encounter_three_ways_against_arducopter(tmp_path):
 # Measured by hand in that issue: AP_Avoidance kept 40-64 m at 1.07-1.30x, the companion
 # 466-674 m at 1.50-2.20x. The meeting point and time: (east, north) m, s after take-off.
 MEET_ENU_M, MEET_S = np.array([0.0, 300.0]), 45.0
-# From behind at 15 m/s is left out: it lost the radius in one of two runs (12.8 m against
-# 30 m; README "The real autopilots"): the companion found no route a few seconds after the
-# take-off (its start inside the intruder's domain), held, and the intruder came through.
 ORDINARY = {  # velocity (east, north) m/s of the intruder; "clear" crosses 270 m ahead
     "head-on": (0.0, -12.0),
     "crossing": (-10.0, 0.0),
+    "from-behind": (0.0, 15.0),
     "converging": (-8.5, 8.5),
     "clear": (-10.0, 0.0),
 }
@@ -435,9 +433,12 @@ def test_ordinary_traffic_against_arducopter(tmp_path, geometry):
     """LIGHT intruders in the issue's geometries against the real ArduCopter: the radius kept,
     every upload audited, the goal reached. Time from the first plan to the goal against the
     no-traffic flight: the issue's targets (1.2x for a conflict, 1.05x for the crossing that
-    passes 270 m ahead) are missed (measured 1.31-1.48x and 1.08x; README); asserted is what
-    keeps the gain over the companion the issue measured (1.50-2.20x, and 1.43x for that
-    crossing), with room for the wall-clock flights' spread: 1.75x and 1.15x."""
+    passes 270 m ahead) are missed (measured 1.25-1.63x and 1.25-1.30x; README); asserted is
+    what keeps the gain over the companion the issue measured (1.50-2.20x, and 1.43x for that
+    crossing): 1.75x and 1.40x. The crossing once measured 1.04-1.08x, and was held to 1.15x,
+    with a route check during the climb that squeezed the first leg into the climb's seconds:
+    the crossing was never seen until route altitude. Checked as flown, the 2-report track of
+    the first look conflicts, and the replan waits 10 s at P."""
     _needs("ardupilot")
     if "t" not in _NO_TRAFFIC_S:
         summary, _, events = _ordinary_flight(tmp_path, None)
@@ -450,4 +451,4 @@ def test_ordinary_traffic_against_arducopter(tmp_path, geometry):
         f"{geometry}: {ratio:.2f}x the no-traffic {_NO_TRAFFIC_S['t']:.1f} s, closest "
         f"{min(summary['min_separation_m'].values()):.0f} m, replans {summary['replans']}"
     )
-    assert ratio <= (1.15 if geometry == "clear" else 1.75), summary
+    assert ratio <= (1.40 if geometry == "clear" else 1.75), summary
