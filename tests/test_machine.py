@@ -411,8 +411,28 @@ def wide(t_s: float, at) -> TrafficPicture:
     return TrafficPicture(t_s, (parked,), frozenset({"icao:ABCDEF"}))
 
 
-def test_with_no_hold_that_passes_the_vehicle_escapes_steers_again_and_plans_on_the_way():
+def test_with_no_hold_that_passes_and_no_escape_the_vehicle_holds_where_the_bound_is_least():
+    """``loop.escape`` off (the default): the candidate with the smallest risk bound, which
+    is the worst step's, here now, where every candidate starts: a tie, kept by the current
+    hold point. The vehicle stays 50 m from the intruder; the escape (next test) leaves."""
     ctx = context()
+    s, v = cruising(ctx)
+    pic = wide(30.0, (0.0, 150.0))
+    s, acts = decide(s, observe(30.0, v, pic), ctx)
+    (hold,) = io(acts)
+    s, acts = answer(s, ctx, 30.1, v, picture=pic)
+    (plan,) = io(acts)
+    s, acts = answer(s, ctx, 30.2, v, value=route([plan.start_enu_m] * 2, 33.0, feasible=False),
+                     picture=pic)  # fmt: skip
+    no_path = [a.fields for a in acts if isinstance(a, Record) and a.event == "no_path"]
+    assert s.phase is Phase.NO_ROUTE and no_path[-1]["hold_checked"] is False
+    assert not s.escaping and not io(acts) and np.allclose(s.hold_point, hold.point_enu_m)
+    s, acts = decide(s, observe(31.0, v, pic), ctx)  # the next attempt: a plan, no escape
+    assert [type(a) for a in io(acts)] == [Plan]
+
+
+def test_with_no_hold_that_passes_the_vehicle_escapes_steers_again_and_plans_on_the_way():
+    ctx = context(escape=True)
     s, v = cruising(ctx)  # at (0, 100), flying north
     pic = wide(30.0, (0.0, 150.0))
     s, acts = decide(s, observe(30.0, v, pic), ctx)

@@ -59,7 +59,11 @@ def test_hold_point_is_the_first_candidate_that_passes_else_the_safest_escape():
     point, safe = hold_point(pos, goal, 10.0, None, check_by(lambda p: float(np.hypot(*p) < 150)),
                              escape_by(lambda p: 0.0))  # fmt: skip
     assert safe and np.allclose(point, [0.0, 200.0])
-    # Nothing passes: the escape of least exposure, reported as unchecked.
+    # Nothing passes, no escape: the candidate with the smallest risk bound, unchecked.
+    south_is_safer = check_by(lambda p: 0.5 + 1e-4 * p[1])
+    point, safe = hold_point(pos, goal, 10.0, None, south_is_safer)
+    assert not safe and np.allclose(point, [0.0, -400.0])
+    # With the escape: the candidate of least exposure, reported as unchecked.
     point, safe = hold_point(
         pos, goal, 10.0, None, NEVER_FREE, escape_by(lambda p: 0.5 + p[1] / 1e3)
     )

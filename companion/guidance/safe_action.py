@@ -70,15 +70,16 @@ class SafeAction(DecisionBase):
                                 self.hover_check)  # fmt: skip
             if point is not None:
                 return point, True, action
+        escape = self.escape_check if self.cfg.loop.escape else None
         point, safe = hold_point(self.pos, self.ctx.goal_enu_m, self.speed, s.hold_point,
-                                 self.hover_check, self.escape_check)  # fmt: skip
+                                 self.hover_check, escape)  # fmt: skip
         return point, safe, "hold"
 
     def hold_at(self, point: np.ndarray, safe: bool) -> bool:
         """Send the vehicle to ``point`` unless it is going there (True when sent); an
         unchecked one is an escape (``LoopState.escaping``)."""
         s = self.state
-        self.set(escaping=not safe)
+        self.set(escaping=not safe and self.cfg.loop.escape)
         if s.hold_point is not None and np.allclose(point, s.hold_point):
             return False
         if s.replan is not None:
@@ -182,18 +183,25 @@ def hold_point(
     speed_mps: float,
     current: np.ndarray | None,
     hover_check: HoverCheck,
-    escape_check: EscapeCheck,
+    escape_check: EscapeCheck | None = None,
 ) -> tuple[np.ndarray, bool]:
     """Where to hold while no route to the goal exists: the first of ``hold_candidates``
     whose approach and hover pass ``hover_check`` (with True): the current hold point, else
-    here, else the nearest such point, toward the goal first. When none passes, the escape
-    (with False): the candidate whose approach and hover ``escape_check`` ranks safest
-    against the intruders and their turns (the current point unless another ``replaces``
-    it), never one whose approach leaves the airspace (here when every one would)."""
+    here, else the nearest such point, toward the goal first. When none passes (with False):
+    without ``escape_check``, the candidate with the smallest risk bound; with it, the
+    escape, the candidate whose approach and hover it ranks safest against the intruders and
+    their turns (the current point unless another ``replaces`` it), never one whose approach
+    leaves the airspace (here when every one would)."""
     candidates = hold_candidates(pos_enu_m, goal_enu_m, speed_mps, current)
+    least, least_risk = pos_enu_m.copy(), math.inf
     for c in candidates:
-        if hover_check(c).free:
+        check = hover_check(c)
+        if check.free:
             return c, True
+        if check.risk < least_risk:
+            least, least_risk = c, check.risk
+    if escape_check is None:
+        return least, False
     scored = [(r, c) for c in candidates if (r := escape_check(c)) is not None]
     if not scored:
         return pos_enu_m.copy(), False
