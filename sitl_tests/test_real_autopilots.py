@@ -433,7 +433,7 @@ def test_ordinary_traffic_against_arducopter(tmp_path, geometry):
     """LIGHT intruders in the issue's geometries against the real ArduCopter: the radius kept,
     every upload audited, the goal reached. Time from the first plan to the goal against the
     no-traffic flight: the issue's targets (1.2x for a conflict, 1.05x for the crossing that
-    passes 270 m ahead) are missed (measured 1.25-1.63x and 1.25-1.30x; README); asserted is
+    passes 270 m ahead) are missed (measured 1.24-1.63x and 1.23-1.30x; README); asserted is
     what keeps the gain over the companion the issue measured (1.50-2.20x, and 1.43x for that
     crossing): 1.75x and 1.40x. The crossing once measured 1.04-1.08x, and was held to 1.15x,
     with a route check during the climb that squeezed the first leg into the climb's seconds:
