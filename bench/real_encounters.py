@@ -38,8 +38,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # tests/ is not installed
 
-from campaign import CLIMB_S, CRUISE, GOAL, fly  # noqa: E402
+from campaign import CRUISE, GOAL, fly  # noqa: E402
 
+from companion.apps.campaign.flights import MISSION as CAMPAIGN_MISSION  # noqa: E402
 from companion.config import CompanionConfig  # noqa: E402
 from sitl_tests.sim.encounters.pairing import StraightMission  # noqa: E402
 from sitl_tests.sim.encounters.recorded import place_recording  # noqa: E402
@@ -51,7 +52,11 @@ DROPOUT_S = 25.0
 # A user who flies near manned traffic raises ArduPilot's ADSB_LIST_RADIUS (2 km by default):
 # the recordings' aircraft fly at up to 100 m/s.
 SIM_PARAMS = ("ADSB_LIST_RADIUS=20000",)
-MISSION = StraightMission(alt_m=30.0, north_m=GOAL[1], speed_mps=CRUISE, climb_s=CLIMB_S)
+# Cruising from 15.15 s after the take-off command, as the sim flies it (the campaign's
+# measured MISSION); CLIMB_S's 8 s put the flown ownship 72 m behind every placed meeting.
+MISSION = StraightMission(
+    alt_m=30.0, north_m=GOAL[1], speed_mps=CRUISE, climb_s=CAMPAIGN_MISSION.climb_s
+)
 
 DEGRADATIONS: dict[str, dict] = {
     "as recorded": {},
