@@ -240,7 +240,8 @@ class IntakeConfig:
     echo_radius_m: float = setting(30.0, ge=0)
     echo_alt_m: float = setting(20.0, ge=0)
     echo_speed_mps: float = setting(5.0, ge=0)
-    """An ADS-B report this close to the ownship in position, altitude and velocity is its echo."""
+    """An ADS-B report this close to the ownship in position, altitude and velocity is its echo,
+    unless its address was heard beyond twice these bounds before (intake module docstring)."""
     pressure_alt_extra_sigma_m: float = setting(20.0, ge=0)
     """Added (in quadrature) to the altitude sigma when ADS-B altitude_type is pressure (QNH)."""
     adsb_noise: dict[str, EmitterNoise] = field(default_factory=_default_adsb_noise)

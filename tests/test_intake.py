@@ -150,6 +150,28 @@ def test_ownship_messages_and_echoes_are_never_traffic():
     assert c.accepted + sum(c.dropped.values()) == c.received == 4
 
 
+def test_an_aircraft_heard_away_is_never_its_echo_when_it_meets_the_ownship():
+    """A position-only aircraft (a network feed's glider: no velocity to tell it from the
+    ownship) heard 1.1 km away, then reported right on the ownship: traffic, and its track goes
+    on. The real flight this comes from (bench/real_encounters.py, alpi position only) dropped
+    the report at the meeting as an echo, and the aircraft was never confirmed. An address
+    first heard on the ownship, or within twice the echo bounds of it, is still its echo."""
+    intake = make_intake()
+    assert intake.handle(global_position(OWN, 2000, alt_m=700.0), 2.0) == "ownship"
+    no_vel = {"flags": 0x1FF & ~(0x04 | 0x08 | 0x80), "speed_mps": 0.0, "heading_deg": 0.0}
+    assert intake.handle(adsb(**no_vel), 2.0) == "accepted"  # HOME + 0.01 deg lat: 1.1 km N
+    assert intake.handle(adsb(lat_deg=HOME[0], lon_deg=HOME[1], alt_m=705.0, **no_vel),
+                         30.0) == "accepted"  # fmt: skip
+    assert intake.manager.get("icao:4840D6").n_updates == 2
+    # Heard 45 m off the ownship first (inside twice the 30 m echo radius): its echo after.
+    deg_per_m = 1.0 / 111_320
+    near = adsb(icao=0x000779, lat_deg=HOME[0] + 45 * deg_per_m, lon_deg=HOME[1], alt_m=705.0,
+                **no_vel)  # fmt: skip
+    assert intake.handle(near, 31.0) == "accepted"
+    echo = adsb(icao=0x000779, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=705.0, **no_vel)
+    assert intake.handle(echo, 32.0) == "ownship_echo"
+
+
 def test_mavlink_vehicles_need_a_heartbeat_and_use_their_own_clock():
     intake = make_intake()
     assert intake.handle(global_position(7, 5000, alt_m=650.0), 5.0) == "no_heartbeat"

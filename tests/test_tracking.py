@@ -312,3 +312,37 @@ def test_update_is_the_textbook_update_on_the_carried_components(has_alt, has_ve
     np.testing.assert_allclose(track.state, x, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(track.state_cov, p, rtol=1e-7, atol=1e-7)
     np.testing.assert_array_equal(track.state_cov, track.state_cov.T)
+
+
+def test_a_surprising_report_inflates_the_prior_and_the_estimate_follows_it():
+    """A glider circling at 35 m/s and 15 deg/s (a thermal's turn), reported every 10 s (a
+    ground network's rate) with position and velocity, tracked with the calibrated glider q
+    (2 m^2/s^3, sized for 1 s reports): every estimate after a report is within the
+    chi-square(2) 99.9 % point (13.8) of the truth by its own covariance. Without the
+    inflation the straight-line prior and the report averaged: a largest NEES of 24 here, 24-35
+    over seeds 0-4; on the real sisteron recording at its 5-10 s rate, 40-130 m from the report
+    at a claimed sigma of 12-20 m. Reports as expected (1 Hz, straight) leave the prior alone."""
+    rng = np.random.default_rng(5)
+    w, v = math.radians(15.0), 35.0
+
+    def truth(t):
+        r = v / w
+        pos = np.array([r * math.sin(w * t), r * (1.0 - math.cos(w * t)), 300.0])
+        vel = np.array([v * math.cos(w * t), v * math.sin(w * t), 0.0])
+        return pos, vel
+
+    track = Track(make_measurement(0.0, *truth(0.0), rng), 2.0, 0.1)
+    nees = []
+    for t in np.arange(10.0, 201.0, 10.0):
+        pos, vel = truth(t)
+        track.update(make_measurement(float(t), pos, vel, rng))
+        err = track.state[:2] - pos[:2]
+        nees.append(float(err @ np.linalg.solve(track.state_cov[:2, :2], err)))
+    assert max(nees) < chi2.ppf(0.999, 2), np.round(nees, 1)
+    assert track.inflations >= 15, track.inflations
+
+    steady = Track(first_measurement(0.0), 2.0, 0.1)
+    for k in range(1, 60):  # straight at 10 m/s, reported every second: never a surprise
+        steady.update(make_measurement(float(k), np.array([100.0 + 10.0 * k, 200.0, 50.0]),
+                                       np.array([10.0, 0.0, 0.0]), rng))  # fmt: skip
+    assert steady.inflations == 0

@@ -16,7 +16,11 @@ Sources (MAVLink common message set):
   stamped with its own time_boot_ms mapped onto the vehicle clock (least-delay offset).
 
 The ownship's own messages (its system id) are never traffic; ADS-B reports of the ownship's ICAO
-address, or that coincide with the ownship in position, altitude and velocity, are its echo.
+address, or that coincide with the ownship in position, altitude and velocity, are its echo,
+unless their address was heard clearly away from the ownship before (beyond twice each echo
+bound): an aircraft that flies through the ownship's echo volume, or whose report carries no
+velocity to tell it from the ownship's, is traffic at the moment it matters most. (An echo never
+starts far from the ownship; ``ownship_icao`` is the surest filter.)
 
 Every traffic message counts as received and ends as accepted or dropped under one reason, so
 ``accepted + sum(dropped.values()) == received`` always holds. Nothing a message carries makes
@@ -133,6 +137,7 @@ class _LastReport:
     key: tuple
     tslc: int
     rx_s: float
+    heard_away: bool  # a report of the address was clearly no echo (module docstring)
 
 
 def _int(msg: Any, name: str) -> int:
@@ -363,8 +368,10 @@ class TrafficIntake:
             vel = np.array([speed * math.sin(hdg), speed * math.cos(hdg), np.nan])
             if has_vz:
                 vel[2] = vz_cms * 0.01
-        if self._is_echo(own, pos, vel):
+        heard_away = last is not None and last.heard_away
+        if not heard_away and self._is_echo(own, pos, vel):
             raise Drop("ownship_echo")
+        heard_away = heard_away or not self._is_echo(own, pos, vel, scale=2.0)
 
         noise = cfg.noise_for_emitter(emitter)
         age_s = max(tslc - cfg.tslc_fresh_s, 0.0)
@@ -385,17 +392,20 @@ class TrafficIntake:
             emitter_type=emitter,
             callsign=callsign,
             time_sigma_s=cfg.adsb_time_sigma_s,
-        ), (icao, _LastReport(key, tslc, rx_t_s))
+        ), (icao, _LastReport(key, tslc, rx_t_s, heard_away))
 
-    def _is_echo(self, own: OwnshipState, pos: np.ndarray, vel: np.ndarray | None) -> bool:
+    def _is_echo(
+        self, own: OwnshipState, pos: np.ndarray, vel: np.ndarray | None, scale: float = 1.0
+    ) -> bool:
+        """The report (ENU m, m/s) is within ``scale`` times the echo bounds of the ownship."""
         cfg = self.config
         own_pos, own_vel = own.pos_enu_m, own.vel_enu_mps
-        if math.hypot(pos[0] - own_pos[0], pos[1] - own_pos[1]) > cfg.echo_radius_m:
+        if math.hypot(pos[0] - own_pos[0], pos[1] - own_pos[1]) > scale * cfg.echo_radius_m:
             return False
-        if math.isfinite(pos[2]) and abs(pos[2] - own_pos[2]) > cfg.echo_alt_m:
+        if math.isfinite(pos[2]) and abs(pos[2] - own_pos[2]) > scale * cfg.echo_alt_m:
             return False
         if vel is not None and math.hypot(vel[0] - own_vel[0], vel[1] - own_vel[1]) > (
-            cfg.echo_speed_mps
+            scale * cfg.echo_speed_mps
         ):
             return False
         return True

@@ -20,6 +20,18 @@ so one q cannot be consistent at both ~1 s and ~10 s. Matching each at its own h
 the estimate and the prediction consistent (tests/test_tracking.py); with only the filter q given
 the prediction uses it too.
 
+The filter's q is sized for reports about 1 s apart. A report 5-20 s after the last (a ground
+network, a 0.1 Hz feed) of an aircraft that turned meanwhile lies far outside the filter's
+white-noise prior although the gate (the prediction model) takes it: blending the two would
+leave the estimate between the straight-line prior and the report, tens of metres from the
+report at a claimed sigma of ten (a circling glider at 0.1 Hz: 80-130 m off at sigma 12-20 m).
+So a report whose horizontal innovation is beyond the chi-square ``PRIOR_CHECK_PROB`` point of
+the prior scales the prior's horizontal covariance until the innovation is an ordinary one (its
+normalised square equal to its degrees of freedom, the chi-square mean: the adaptive
+fading-memory filter, Bar-Shalom, Li, Kirubarajan sec. 11.2, the prior admitted too sure) and
+then updates: the estimate follows the report, with a covariance that says how far the
+aircraft surprised it (``Track.inflations`` counts them).
+
 ``F`` and ``Q`` are built here in closed form rather than with ``filterpy.common``'s
 ``Q_continuous_white_noise`` because the vertical axis has its own q and because the filterpy
 helper costs about 10 us per call against about 2 us here (measured, once per update); the test
@@ -35,6 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 from filterpy.kalman import KalmanFilter
 from numba import njit
+from scipy.stats import chi2
 
 from companion.config import Manoeuvre, TrackingConfig
 from companion.traffic.kinematics import Fix
@@ -50,6 +63,8 @@ _EYE6 = np.eye(6)
 FIXES_KEPT = 4  # reports a track keeps for the kinematic checks (companion/traffic/kinematics.py)
 VELOCITY_WINDOW = 3  # velocity-consistency tests a track remembers
 _VEL_HISTORY_S = 25.0  # velocity estimates kept for recent_accel_mps2
+PRIOR_CHECK_PROB = 0.999  # beyond it a report inflates the prior (module docstring)
+_PRIOR_LIMIT = {k: float(chi2.ppf(PRIOR_CHECK_PROB, k)) for k in (2, 3, 4)}
 
 
 def cv_transition(dt_s: float) -> np.ndarray:
@@ -201,6 +216,7 @@ class Track:
         # (t_s, vE, vN) of the estimate after each update over the last _VEL_HISTORY_S.
         self.velocities: deque[tuple[float, float, float]] = deque()
         self.init_speed_sigma_mps = float(init_speed_sigma_mps)
+        self.inflations = 0  # updates whose prior was inflated (module docstring)
 
         x = np.zeros(6)
         p = np.zeros((6, 6))
@@ -270,8 +286,39 @@ class Track:
         z, h, r = _measurement_model(meas)
         if meas.time_sigma_s > 0.0:
             r[:2, :2] += _jitter_cov(kf.x, kf.P, meas.time_sigma_s)
+        self._inflate_prior(z, h, r)
         kf.update(z, R=r, H=h)
         _symmetrize(kf.P)  # a fresh array from update
+
+    def _inflate_prior(self, z: np.ndarray, h: np.ndarray, r: np.ndarray) -> None:
+        """When the report's horizontal innovation (E, N and, when carried, vE, vN) lies beyond
+        the chi-square ``PRIOR_CHECK_PROB`` point, scale the prior's horizontal covariance until
+        its normalised square is its degrees of freedom (module docstring)."""
+        rows = np.flatnonzero(h[:, HORIZONTAL].any(axis=1))
+        kf = self.kf
+        y = z[rows] - h[rows] @ kf.x
+        hp = h[rows][:, HORIZONTAL]
+        p_h = kf.P[np.ix_(HORIZONTAL, HORIZONTAL)]
+        s = hp @ p_h @ hp.T + r[np.ix_(rows, rows)]
+        eps = float(y @ np.linalg.solve(s, y))
+        if eps <= _PRIOR_LIMIT[len(rows)]:
+            return
+        # The scale c of the prior with y^T (c H P H^T + R)^-1 y = dof: the NIS falls
+        # monotonically in c, so bisect on log c (a few 4x4 solves, only on a surprise).
+        limit = float(len(rows))
+        hph = hp @ p_h @ hp.T
+        rr = r[np.ix_(rows, rows)]
+        lo, hi = 0.0, math.log(max(eps / limit, 1.0)) + 1.0
+        while float(y @ np.linalg.solve(math.exp(hi) * hph + rr, y)) > limit:
+            hi *= 2.0
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            if float(y @ np.linalg.solve(math.exp(mid) * hph + rr, y)) > limit:
+                lo = mid
+            else:
+                hi = mid
+        kf.P[np.ix_(HORIZONTAL, HORIZONTAL)] = math.exp(hi) * p_h
+        self.inflations += 1
 
     def restart_horizontal(self, accel_mps2: float) -> None:
         """Forget the horizontal estimate and make it again from the positions of the last
