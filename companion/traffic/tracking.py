@@ -65,6 +65,7 @@ VELOCITY_WINDOW = 3  # velocity-consistency tests a track remembers
 _VEL_HISTORY_S = 25.0  # velocity estimates kept for recent_accel_mps2
 PRIOR_CHECK_PROB = 0.999  # beyond it a report inflates the prior (module docstring)
 _PRIOR_LIMIT = {k: float(chi2.ppf(PRIOR_CHECK_PROB, k)) for k in (2, 3, 4)}
+_LOG_MAX_INFLATION = math.log(1e6)  # a bound on the scale, should the prior be near-singular
 
 
 def cv_transition(dt_s: float) -> np.ndarray:
@@ -299,18 +300,20 @@ class Track:
         y = z[rows] - h[rows] @ kf.x
         hp = h[rows][:, HORIZONTAL]
         p_h = kf.P[np.ix_(HORIZONTAL, HORIZONTAL)]
-        s = hp @ p_h @ hp.T + r[np.ix_(rows, rows)]
-        eps = float(y @ np.linalg.solve(s, y))
+        hph = hp @ p_h @ hp.T
+        rr = r[np.ix_(rows, rows)]
+        eps = float(y @ np.linalg.solve(hph + rr, y))
         if eps <= _PRIOR_LIMIT[len(rows)]:
             return
         # The scale c of the prior with y^T (c H P H^T + R)^-1 y = dof: the NIS falls
         # monotonically in c, so bisect on log c (a few 4x4 solves, only on a surprise).
         limit = float(len(rows))
-        hph = hp @ p_h @ hp.T
-        rr = r[np.ix_(rows, rows)]
-        lo, hi = 0.0, math.log(max(eps / limit, 1.0)) + 1.0
-        while float(y @ np.linalg.solve(math.exp(hi) * hph + rr, y)) > limit:
-            hi *= 2.0
+        lo = 0.0
+        hi = min(math.log(max(eps / limit, 1.0)) + 1.0, _LOG_MAX_INFLATION)
+        while hi < _LOG_MAX_INFLATION and (
+            float(y @ np.linalg.solve(math.exp(hi) * hph + rr, y)) > limit
+        ):
+            hi = min(2.0 * hi, _LOG_MAX_INFLATION)
         for _ in range(30):
             mid = 0.5 * (lo + hi)
             if float(y @ np.linalg.solve(math.exp(mid) * hph + rr, y)) > limit:
