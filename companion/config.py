@@ -632,8 +632,7 @@ class LoopConfig:
     """When no hold point passes the check either: True escapes, flying to the hold candidate
     whose approach and hover are least exposed to the intruders and their turns, chosen again
     at each attempt, plans from the way there; False (the default) holds at the candidate with
-    the smallest risk bound, keeping its hold point unless another's is under 0.8 of its own
-    (``safe_action.LESS_RISK``). Off by default: of the campaign's 14 old losses of the radius it
+    the smallest risk bound. Off by default: of the campaign's 14 old losses of the radius it
     left 5 (10 without it), but in its first 105 encounters it had 5 NMACs against 1 (README
     "No hold passes either")."""
     wait_options_s: list[float] = setting(factory=lambda: [10.0, 25.0], gt=0)

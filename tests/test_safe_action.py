@@ -93,20 +93,6 @@ def test_an_escape_gives_way_only_to_a_clearly_safer_one():
     assert np.allclose(point, [0.0, -400.0])
 
 
-def test_an_unchecked_hold_stays_unless_another_point_is_clearly_less_risky():
-    """No hold passes and no escape: the vehicle keeps its hold point against a candidate a
-    little less risky (re-choosing "here" on a vehicle still braking kept it flying on: the
-    oxford glider, bench/real_encounters.py), and leaves it for one under 0.8 of its risk."""
-    pos, goal = np.array([0.0, 0.0]), np.array([0.0, 800.0])
-    current = np.array([0.0, -5.0])  # the last decision's "here", the vehicle 5 m on
-    ahead_slightly_safer = check_by(lambda p: 0.5 - 1e-4 * p[1])
-    point, safe = hold_point(pos, goal, 10.0, current, ahead_slightly_safer)
-    assert not safe and point is current
-    ahead_much_safer = check_by(lambda p: 0.5 - 1e-3 * p[1])
-    point, safe = hold_point(pos, goal, 10.0, current, ahead_much_safer)
-    assert not safe and np.allclose(point, [0.0, 400.0])
-
-
 def test_the_escape_exposure_sees_the_turn_that_the_straight_prediction_misses():
     """A rotorcraft at the origin flying north at 16 m/s, tracked to a few metres: straight,
     it passes 90 m west of a hover at (90, 0), and the route's risk bound says so; in a right

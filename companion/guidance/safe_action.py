@@ -168,13 +168,6 @@ def hold_candidates(
     return candidates
 
 
-LESS_RISK = 0.8
-"""With no hold that passes, the vehicle leaves its hold point only for a candidate whose risk
-bound is below this fraction of the current one's: "here" moves with a vehicle still braking,
-and re-choosing it at every decision kept the vehicle flying on at cruise speed (a real glider
-from behind, bench/real_encounters.py: 60 m further up the route, into its path)."""
-
-
 def replaces(new: EscapeRisk, current: EscapeRisk) -> bool:
     """An escape gives way to another only when that one is clearly safer: a fifth less
     exposure and at least 0.1 s less, or as much and a quarter of a sigma more margin. No
@@ -195,24 +188,19 @@ def hold_point(
     """Where to hold while no route to the goal exists: the first of ``hold_candidates``
     whose approach and hover pass ``hover_check`` (with True): the current hold point, else
     here, else the nearest such point, toward the goal first. When none passes (with False):
-    without ``escape_check``, the candidate with the smallest risk bound (the current point
-    unless that is below ``LESS_RISK`` of the current one's); with it, the
+    without ``escape_check``, the candidate with the smallest risk bound; with it, the
     escape, the candidate whose approach and hover it ranks safest against the intruders and
     their turns (the current point unless another ``replaces`` it), never one whose approach
     leaves the airspace (here when every one would)."""
     candidates = hold_candidates(pos_enu_m, goal_enu_m, speed_mps, current)
     least, least_risk = pos_enu_m.copy(), math.inf
-    risks = []
     for c in candidates:
         check = hover_check(c)
         if check.free:
             return c, True
-        risks.append(check.risk)
         if check.risk < least_risk:
             least, least_risk = c, check.risk
     if escape_check is None:
-        if current is not None and not least_risk < LESS_RISK * risks[0]:
-            return current, False  # the current point unless another is clearly less risky
         return least, False
     scored = [(r, c) for c in candidates if (r := escape_check(c)) is not None]
     if not scored:
