@@ -24,7 +24,8 @@ The filter's q is sized for reports about 1 s apart. A report 5-20 s after the l
 network, a 0.1 Hz feed) of an aircraft that turned meanwhile lies far outside the filter's
 white-noise prior although the gate (the prediction model) takes it: blending the two would
 leave the estimate between the straight-line prior and the report, tens of metres from the
-report at a claimed sigma of ten (a circling glider at 0.1 Hz: 80-130 m off at sigma 12-20 m).
+report at a claimed sigma of ten (a circling glider reported every 5-10 s: 40-130 m off at
+sigma 12-20 m).
 So a report whose horizontal innovation is beyond the chi-square ``PRIOR_CHECK_PROB`` point of
 the prior scales the prior's horizontal covariance until the innovation is an ordinary one (its
 normalised square equal to its degrees of freedom, the chi-square mean: the adaptive
@@ -64,7 +65,7 @@ FIXES_KEPT = 4  # reports a track keeps for the kinematic checks (companion/traf
 VELOCITY_WINDOW = 3  # velocity-consistency tests a track remembers
 _VEL_HISTORY_S = 25.0  # velocity estimates kept for recent_accel_mps2
 PRIOR_CHECK_PROB = 0.999  # beyond it a report inflates the prior (module docstring)
-_PRIOR_LIMIT = {k: float(chi2.ppf(PRIOR_CHECK_PROB, k)) for k in (2, 3, 4)}
+_PRIOR_LIMITS = chi2.ppf(PRIOR_CHECK_PROB, np.arange(5))  # by degrees of freedom (2 or 4 used)
 _LOG_MAX_INFLATION = math.log(1e6)  # a bound on the scale, should the prior be near-singular
 
 
@@ -119,6 +120,53 @@ def _small_inv(a: np.ndarray) -> np.ndarray:
     (bench/track_bench.py), so the same LAPACK routine is called from compiled code (~1.3 us).
     """
     return np.linalg.inv(a)
+
+
+@njit(cache=True, nogil=True)
+def _prior_scale(
+    x: np.ndarray,
+    p: np.ndarray,
+    z: np.ndarray,
+    h: np.ndarray,
+    r: np.ndarray,
+    horizontal: np.ndarray,
+    limits: np.ndarray,
+    log_max: float,
+) -> float:
+    """The scale c of the prior's horizontal covariance for ``Track._inflate_prior``: 1 when
+    the horizontal innovation's NIS is within ``limits[dof]``, else the c with
+    y^T (c H P H^T + R)^-1 y = dof (the NIS falls monotonically in c: bisected on log c, at
+    most ``exp(log_max)``). Compiled: it runs for every report; the numpy version added about
+    75 us to an update of 40 us, this about 4 us (timeit, 2000 steady 1 Hz updates)."""
+    # H selects components (``_measurement_model``): row a measures state col[a].
+    rows = np.empty(z.shape[0], dtype=np.int64)
+    cols = np.empty(z.shape[0], dtype=np.int64)
+    n = 0
+    for a in range(z.shape[0]):
+        for j in horizontal:
+            if h[a, j] != 0.0:
+                rows[n], cols[n] = a, j
+                n += 1
+                break
+    y = np.empty(n)
+    hph = np.empty((n, n))
+    rr = np.empty((n, n))
+    for a in range(n):
+        y[a] = z[rows[a]] - x[cols[a]]
+        for b in range(n):
+            hph[a, b] = p[cols[a], cols[b]]
+            rr[a, b] = r[rows[a], rows[b]]
+    if y @ np.linalg.solve(hph + rr, y) <= limits[n]:
+        return 1.0
+    dof = float(n)
+    lo, hi = 0.0, log_max
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if y @ np.linalg.solve(np.exp(mid) * hph + rr, y) > dof:
+            lo = mid
+        else:
+            hi = mid
+    return float(np.exp(hi))
 
 
 def _mahalanobis2(dx: float, dy: float, cov: np.ndarray) -> float:
@@ -295,33 +343,11 @@ class Track:
         """When the report's horizontal innovation (E, N and, when carried, vE, vN) lies beyond
         the chi-square ``PRIOR_CHECK_PROB`` point, scale the prior's horizontal covariance until
         its normalised square is its degrees of freedom (module docstring)."""
-        rows = np.flatnonzero(h[:, HORIZONTAL].any(axis=1))
         kf = self.kf
-        y = z[rows] - h[rows] @ kf.x
-        hp = h[rows][:, HORIZONTAL]
-        p_h = kf.P[np.ix_(HORIZONTAL, HORIZONTAL)]
-        hph = hp @ p_h @ hp.T
-        rr = r[np.ix_(rows, rows)]
-        eps = float(y @ np.linalg.solve(hph + rr, y))
-        if eps <= _PRIOR_LIMIT[len(rows)]:
-            return
-        # The scale c of the prior with y^T (c H P H^T + R)^-1 y = dof: the NIS falls
-        # monotonically in c, so bisect on log c (a few 4x4 solves, only on a surprise).
-        limit = float(len(rows))
-        lo = 0.0
-        hi = min(math.log(max(eps / limit, 1.0)) + 1.0, _LOG_MAX_INFLATION)
-        while hi < _LOG_MAX_INFLATION and (
-            float(y @ np.linalg.solve(math.exp(hi) * hph + rr, y)) > limit
-        ):
-            hi = min(2.0 * hi, _LOG_MAX_INFLATION)
-        for _ in range(30):
-            mid = 0.5 * (lo + hi)
-            if float(y @ np.linalg.solve(math.exp(mid) * hph + rr, y)) > limit:
-                lo = mid
-            else:
-                hi = mid
-        kf.P[np.ix_(HORIZONTAL, HORIZONTAL)] = math.exp(hi) * p_h
-        self.inflations += 1
+        scale = _prior_scale(kf.x, kf.P, z, h, r, HORIZONTAL, _PRIOR_LIMITS, _LOG_MAX_INFLATION)
+        if scale > 1.0:
+            kf.P[np.ix_(HORIZONTAL, HORIZONTAL)] *= scale
+            self.inflations += 1
 
     def restart_horizontal(self, accel_mps2: float) -> None:
         """Forget the horizontal estimate and make it again from the positions of the last
