@@ -3,6 +3,8 @@ coasting and deletion, altitude set-aside, snapshots, resets."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -76,6 +78,26 @@ def test_two_reports_whose_velocities_agree_with_their_displacement_confirm():
     assert not mgr.get("icao:000003").confirmed
     mgr.ingest(meas("icao:000003", 10.0, e=-3000.0, vel=(10.0, 0.0, 0.0)))
     assert mgr.get("icao:000003").confirmed
+
+
+def test_a_frozen_velocity_across_the_track_is_distrusted_whatever_the_time_error():
+    """ADS-B report times are off by about 1 s (sigma): at 86 m/s that moves a position 86 m,
+    but along the velocity only. A field frozen at 86 m/s east while the aircraft flies 35 m/s
+    off it to the north (every 5 s) is distrusted by the second interval; the same
+    disagreement along the track (the aircraft 35 m/s faster than its field) is what the
+    time errors could make of it, and is not."""
+
+    def reports(mgr, track_id, vel_true):
+        for k in range(4):
+            m = meas(track_id, 5.0 * k, e=vel_true[0] * 5.0 * k, n=vel_true[1] * 5.0 * k,
+                     vel=(86.0, 0.0, 0.0))  # fmt: skip
+            mgr.ingest(replace(m, time_sigma_s=1.0))
+
+    across, along = TrackManager(TrackingConfig()), TrackManager(TrackingConfig())
+    reports(across, "icao:000001", (86.0, 35.0))
+    reports(along, "icao:000002", (121.0, 0.0))
+    assert across.counters.velocity_distrusted == 1
+    assert along.counters.velocity_distrusted == 0
 
 
 def test_a_gap_restarts_confirmation_and_silent_tentative_tracks_are_deleted():

@@ -126,11 +126,15 @@ def velocity_nis(a: Fix, b: Fix, limits: Limits) -> float | None:
     mean_vel = 0.5 * (a.vel_en_mps + b.vel_en_mps)
     err = (b.en_m - a.en_m) - mean_vel * dt
     var = a.var_m2 + b.var_m2 + 0.25 * dt * dt * (a.vel_var_m2ps2 + b.vel_var_m2ps2)
-    var += float(a.vel_en_mps @ a.vel_en_mps) * a.time_sigma_s**2
-    var += float(b.vel_en_mps @ b.vel_en_mps) * b.time_sigma_s**2
     if not np.array_equal(a.vel_en_mps, b.vel_en_mps):
         # A velocity that changed may have changed in any way an acceleration allows; one
         # reported twice to the last bit claims it did not change (a frozen field: it is then
         # tested as a constant velocity, which a circling aircraft's never is).
         var += (0.25 * limits.max_accel_mps2 * dt * dt) ** 2
-    return float(err @ err) / var
+    # A time error moves a position along its own velocity only (rank one, as the filter's
+    # jitter term): taken in every direction, 1 s at 86 m/s hid a frozen field 50 m/s off
+    # across the track (bench/real_encounters.py, calibration_sydney).
+    cov = var * np.eye(2)
+    cov += a.time_sigma_s**2 * np.outer(a.vel_en_mps, a.vel_en_mps)
+    cov += b.time_sigma_s**2 * np.outer(b.vel_en_mps, b.vel_en_mps)
+    return float(err @ np.linalg.solve(cov, err))
