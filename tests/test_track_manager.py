@@ -83,7 +83,7 @@ def test_two_reports_whose_velocities_agree_with_their_displacement_confirm():
 def test_a_frozen_velocity_across_the_track_is_distrusted_whatever_the_time_error():
     """ADS-B report times are off by about 1 s (sigma): at 86 m/s that moves a position 86 m,
     but along the velocity only. A field frozen at 86 m/s east while the aircraft flies 35 m/s
-    off it to the north (every 5 s) is distrusted by the second interval; the same
+    off it to the north (every 5 s) is distrusted at its second report; the same
     disagreement along the track (the aircraft 35 m/s faster than its field) is what the
     time errors could make of it, and is not."""
 

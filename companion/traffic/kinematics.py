@@ -133,7 +133,7 @@ def velocity_nis(a: Fix, b: Fix, limits: Limits) -> float | None:
         var += (0.25 * limits.max_accel_mps2 * dt * dt) ** 2
     # A time error moves a position along its own velocity only (rank one, as the filter's
     # jitter term): taken in every direction, 1 s at 86 m/s hid a frozen field 50 m/s off
-    # across the track (bench/real_encounters.py, calibration_sydney).
+    # across the track until 5 s before the meeting (bench/real_encounters.py, sydney).
     cov = var * np.eye(2)
     cov += a.time_sigma_s**2 * np.outer(a.vel_en_mps, a.vel_en_mps)
     cov += b.time_sigma_s**2 * np.outer(b.vel_en_mps, b.vel_en_mps)
