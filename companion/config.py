@@ -464,6 +464,11 @@ class TrackingConfig:
     """A track turns (gets the mixture) when its heading has changed at least this fast over
     the last ``mixture_window_s`` (least-squares slope of its velocity estimates' heading)."""
     mixture_window_s: float = setting(10.0, gt=0)
+    turn_window_s: float = setting(30.0, gt=0, le=35.0)
+    """The window (s, at most the 35 s of velocity estimates a track keeps) over which the
+    picture measures each track's turn rate for the escape (``TrafficPicture.turn_rates_rps``,
+    ``route_planning.turn_rates``): the slope of its velocity estimates' heading, as the
+    mixture's, over a window long enough for three reports of a 0.1 Hz feed."""
     set_aside_prob: float = setting(1e-4, ge=0, lt=1, unit="probability")
     """An intruder whose probability of being inside the ownship's altitude band (widened by
     vertical_margin_m) stays below this over the planning horizon is set aside (not an obstacle)."""
@@ -632,9 +637,18 @@ class LoopConfig:
     """When no hold point passes the check either: True escapes, flying to the hold candidate
     whose approach and hover are least exposed to the intruders and their turns, chosen again
     at each attempt, plans from the way there; False (the default) holds at the candidate with
-    the smallest risk bound. Off by default: of the campaign's 14 old losses of the radius it
-    left 5 (10 without it), but in its first 105 encounters it had 5 NMACs against 1 (README
-    "No hold passes either")."""
+    the smallest risk bound (but see ``escape_turn_rps``). Off by default: of the campaign's 14
+    old losses of the radius it left 5 (10 without it), but in its first 105 encounters it had
+    5 NMACs against 1, and 6 against 0 with its fan centred on each track's turn (README "No
+    hold passes either")."""
+    escape_turn_rps: float = setting(0.1, ge=0, unit="rad/s")
+    """Escape (as ``escape``) also when a track in the picture has been turning at least this
+    fast (``TrafficPicture.turn_rates_rps``; 0: never): 0.1 rad/s, about 6 deg/s, twice a
+    standard-rate turn, is circling (a glider in its thermal, an orbit), not a course change.
+    The least-risk hold ranks the candidates by the straight-line prediction, and a circling
+    aircraft comes round its circle through the hold that prediction favours; the escape's fan
+    of turns is centred on the turn it has been flying. The campaign's intruders, whose
+    escapes did worse, turned at most 0.055 rad/s there."""
     wait_options_s: list[float] = setting(factory=lambda: [10.0, 25.0], gt=0)
     """Routes that wait this many vehicle seconds at the replan point before leaving are
     searched side by side with the one leaving at once; the earliest arrival wins (the wait is

@@ -403,12 +403,14 @@ def test_no_route_with_rally_and_no_safe_rally_point_holds_instead():
     assert not np.allclose(s.hold_point, (0.0, 380.0))
 
 
-def wide(t_s: float, at) -> TrafficPicture:
-    """An intruder hovering at ``at`` known only to 150 m: no hold within 400 m passes."""
+def wide(t_s: float, at, turn_rps: float | None = None) -> TrafficPicture:
+    """An intruder hovering at ``at`` known only to 150 m: no hold within 400 m passes;
+    ``turn_rps``: the turn rate its track has been flying (the picture's)."""
     cov = np.diag([150.0**2, 150.0**2, 1e-4, 1e-4])
     parked = ConstantVelocityObstacle(np.array([*at, 0.0, 0.0]), cov, 0.0, radius=50.0,
                                       name="icao:ABCDEF")  # fmt: skip
-    return TrafficPicture(t_s, (parked,), frozenset({"icao:ABCDEF"}))
+    turns = {} if turn_rps is None else {"icao:ABCDEF": turn_rps}
+    return TrafficPicture(t_s, (parked,), frozenset({"icao:ABCDEF"}), turn_rates_rps=turns)
 
 
 def test_with_no_hold_that_passes_and_no_escape_the_vehicle_holds_where_the_bound_is_least():
@@ -463,6 +465,31 @@ def test_with_no_hold_that_passes_the_vehicle_escapes_steers_again_and_plans_on_
     assert np.isclose(np.hypot(*(plan.start_enu_m - v.pos_enu_m[:2])), lead)
     assert plan.start_enu_m[1] > v.pos_enu_m[1]  # toward the escape point
     assert plan.options[0][0] == pytest.approx(33.0 + ctx.cfg.loop.initial_latency_s, abs=0.01)
+
+
+@pytest.mark.parametrize(("turn_rps", "limit", "escapes"),
+                         [(0.15, 0.1, True), (-0.15, 0.1, True), (0.05, 0.1, False),
+                          (0.15, 0.0, False)])  # fmt: skip
+def test_with_no_hold_that_passes_a_circling_intruder_is_escaped_by_default(
+    turn_rps, limit, escapes
+):
+    """``loop.escape`` off: the vehicle escapes all the same while a track in the picture has
+    been turning at least ``loop.escape_turn_rps`` (circling), either way; a course change
+    (0.05 rad/s) gets the least-risk hold, and 0 turns the rule off."""
+    ctx = context(escape_turn_rps=limit)
+    s, v = cruising(ctx)
+    pic = wide(30.0, (0.0, 150.0), turn_rps)
+    s, acts = decide(s, observe(30.0, v, pic), ctx)
+    no_path = []
+    for _ in range(4):  # the trigger's hold here, then plans that find nothing
+        no_path += [a.fields for a in acts if isinstance(a, Record) and a.event == "no_path"]
+        if no_path and no_path[-1]["hold_checked"] is False:
+            break
+        (a,) = io(acts)
+        value = route([a.start_enu_m] * 2, 33.0, feasible=False) if isinstance(a, Plan) else None
+        s, acts = answer(s, ctx, 30.1, v, value=value, picture=pic)
+    assert s.phase is Phase.NO_ROUTE and no_path[-1]["hold_checked"] is False
+    assert s.escaping is escapes
 
 
 def test_a_vehicle_the_pilot_flies_in_another_mode_is_not_held_nor_resumed():

@@ -115,6 +115,32 @@ def test_the_escape_exposure_sees_the_turn_that_the_straight_prediction_misses()
     assert escape_risk(far, hover_s, [], 0.5) == EscapeRisk(0.0, float("inf"))
 
 
+def test_the_escape_fan_is_centred_on_the_turn_the_track_has_been_flying():
+    """A glider at the origin flying east at 30 m/s and circling left at 0.17 rad/s (its
+    thermal: radius 176 m about (0, 176)). A hover at the top of that circle and one at the
+    bottom of its mirror image (a right turn) are equally exposed to the fan of turns about
+    the straight line; about the turn it has been flying, the one on its circle is by far the
+    more exposed (sisteron's glider came round its thermal through the hold, 6 m)."""
+    glider = ConstantVelocityObstacle(np.array([0.0, 0.0, 30.0, 0.0]),
+                                      np.diag([25.0, 25.0, 1.0, 1.0]), 0.0, radius=50.0,
+                                      name="icao:DD0891")  # fmt: skip
+    rates, prior = turn_rates(glider, 0.17)
+    assert np.isclose(rates[8], 0.17) and prior.argmax() == 8
+    assert np.all(np.abs(turn_rates(glider, 0.9)[0]) <= 1.0)  # none tighter than the limit
+    assert np.array_equal(turn_rates(glider, None)[0], turn_rates(glider)[0])
+    hover_s = np.array([0.0, 40.0])
+    on_its_circle = np.array([[0.0, 352.0]] * 2)
+    on_the_mirror = np.array([[0.0, -352.0]] * 2)
+    straight = [escape_risk(p, hover_s, [glider], 0.5).exposure_s
+                for p in (on_its_circle, on_the_mirror)]  # fmt: skip
+    assert straight[0] > 0.1 and np.isclose(straight[0], straight[1], rtol=1e-6)
+    turns = {"icao:DD0891": 0.17}
+    circling = [escape_risk(p, hover_s, [glider], 0.5, turns)
+                for p in (on_its_circle, on_the_mirror)]  # fmt: skip
+    assert circling[0].exposure_s > 0.5 and circling[0].margin < 0.0  # on its own arc
+    assert circling[1].exposure_s < 1e-6 and circling[1].margin > 5.0
+
+
 def test_the_exposure_ranks_escapes_that_share_a_bad_present():
     """The vehicle is inside an intruder's region now: the worst step is now for every escape
     (a bound of 0.5), but the farther it gets and the sooner, the less exposed."""

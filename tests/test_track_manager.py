@@ -3,6 +3,7 @@ coasting and deletion, altitude set-aside, snapshots, resets."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -307,3 +308,22 @@ def test_emitter_specific_process_noise():
     heli, uav = mgr._tracks["icao:000001"], mgr._tracks["icao:000002"]
     assert (heli.accel_psd_m2ps3, uav.accel_psd_m2ps3) == (2.0, 0.5)
     assert by_name["icao:000001"].manoeuvre_sigma_mps > by_name["icao:000002"].manoeuvre_sigma_mps
+
+
+def test_the_picture_carries_the_turn_rate_each_track_has_been_flying():
+    """A track circling left at 0.15 rad/s for 30 s (1 Hz, 30 m/s) has that turn rate in the
+    picture; one flying straight has none to speak of; one with too few velocity estimates over
+    the window has none (``tracking.turn_window_s``)."""
+    mgr = TrackManager(TrackingConfig())
+    rate, speed, radius = 0.15, 30.0, 200.0
+    for k in range(31):
+        a = rate * k - math.pi / 2  # from the circle's bottom, counter-clockwise
+        vel = (-speed * math.sin(a), speed * math.cos(a), 0.0)
+        mgr.ingest(meas("icao:000001", float(k), e=radius * math.cos(a),
+                        n=radius * math.sin(a) + radius, vel=vel))  # fmt: skip
+    flying(mgr, "icao:000002", 0.0, 31, north=2000.0, speed=30.0)
+    flying(mgr, "icao:000003", 28.0, 3, north=-2000.0, speed=30.0)
+    turns = mgr.picture(30.0, 30.0).turn_rates_rps
+    assert turns["icao:000001"] == pytest.approx(rate, rel=0.05)
+    assert abs(turns["icao:000002"]) < 1e-3
+    assert "icao:000003" not in turns

@@ -16,6 +16,7 @@ import logging
 import selectors
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -81,21 +82,22 @@ SCENARIOS = {
 
 class ChildProgram:
     """A program of the bench as a child process, ready once it prints its READY line; stopped
-    with SIGTERM (killed if it lingers)."""
+    with SIGTERM (killed if it lingers). Its stderr goes to a temporary file, quoted when it
+    fails to start (an argument it refused, an import error) and removed when it stops."""
 
     def __init__(self, cmd: list[str], name: str, ready_timeout_s: float = 20.0) -> None:
         self.name = name
-        self.proc = subprocess.Popen(
-            cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
-        )
+        self.stderr = tempfile.TemporaryFile(mode="w+", prefix="ccrrt-child-")
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=self.stderr, text=True)
         try:
             self.ready = self._ready_line(ready_timeout_s)
         except Exception:
             self.stop()
             raise
         if not self.ready.startswith("READY"):
+            reason = self.stderr_tail() or f"no output, exit status {self.proc.poll()}"
             self.stop()
-            raise RuntimeError(f"{name} did not start: {self.ready!r}")
+            raise RuntimeError(f"{name} did not start: {self.ready!r}; it said: {reason}")
 
     def _ready_line(self, timeout_s: float) -> str:
         sel = selectors.DefaultSelector()
@@ -105,7 +107,18 @@ class ChildProgram:
                 return self.proc.stdout.readline().strip()
         finally:
             sel.close()
-        raise RuntimeError(f"{self.name} gave no READY line in {timeout_s:g} s")
+        raise RuntimeError(
+            f"{self.name} gave no READY line in {timeout_s:g} s; it said: {self.stderr_tail()}"
+        )
+
+    def stderr_tail(self, lines: int = 5) -> str:
+        """The last ``lines`` lines the program wrote to stderr, joined with " | "."""
+        self.proc.poll()
+        self.stderr.flush()
+        self.stderr.seek(0)
+        tail = [ln.strip() for ln in self.stderr.read().splitlines() if ln.strip()][-lines:]
+        self.stderr.seek(0, 2)
+        return " | ".join(tail)
 
     def stop(self) -> None:
         if self.proc.poll() is None:
@@ -115,6 +128,7 @@ class ChildProgram:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
+        self.stderr.close()
 
 
 def start_sim(args: list[str], workdir: Path) -> tuple[ChildProgram, int]:

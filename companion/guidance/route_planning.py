@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -278,15 +279,22 @@ class EscapeRisk:
         return self.exposure_s, -self.margin
 
 
-def turn_rates(obs: ConstantVelocityObstacle) -> tuple[np.ndarray, np.ndarray]:
+def turn_rates(
+    obs: ConstantVelocityObstacle, observed_rps: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """The turn rates (rad/s) an escape scores one Gaussian at, with their prior weights: the
     ``TURN_FRACTIONS`` of the rate of an ``ESCAPE_BANK_DEG`` turn at its estimated speed (at
-    most ``MAX_TURN_RATE_RPS``) either way, about its own rate (0 unless it turns), weighted by
-    ``TURN_PRIOR_SIGMA``: a fan of arcs from the straight line to the tightest ordinary turn."""
+    most ``MAX_TURN_RATE_RPS``) either way, about its own rate (a mixture component's), else
+    about the rate its track has been flying (``observed_rps``), else straight, weighted by
+    ``TURN_PRIOR_SIGMA``: a fan of arcs from the likeliest motion to the tightest ordinary turn
+    either side of it, none tighter than ``MAX_TURN_RATE_RPS``. A glider circling at 9 deg/s
+    is likeliest to go on circling, not to fly straight out of its thermal."""
     g_tan = 9.80665 * math.tan(math.radians(ESCAPE_BANK_DEG))
     full = min(g_tan / max(float(np.hypot(*obs.state[2:])), 1e-6), MAX_TURN_RATE_RPS)
+    centre = obs.turn_rate_rps if obs.turn_rate_rps != 0.0 else (observed_rps or 0.0)
     w = np.exp(-0.5 * (TURN_FRACTIONS / TURN_PRIOR_SIGMA) ** 2)
-    return obs.turn_rate_rps + TURN_FRACTIONS * full, w / w.sum()
+    rates = np.clip(centre + TURN_FRACTIONS * full, -MAX_TURN_RATE_RPS, MAX_TURN_RATE_RPS)
+    return rates, w / w.sum()
 
 
 def escape_risk(
@@ -294,10 +302,12 @@ def escape_risk(
     times_s: np.ndarray,
     obstacles: list[ConstantVelocityObstacle | MixtureObstacle],
     dt_s: float,
+    turns_rps: Mapping[str, float] | None = None,
 ) -> EscapeRisk:
     """An escape route (timed, ENU m on the obstacles' planner clock) scored against the
     intruders and their turns: ``risk_bound``'s Boole bound at each step with each Gaussian
-    replaced by the mixture of its means flown at its ``turn_rates`` under their prior (same
+    replaced by the mixture of its means flown at its ``turn_rates`` (about the rate its track
+    has been turning at, ``turns_rps`` by obstacle name) under their prior (same
     covariance), summed over the steps times their length (the exposure), and the margin
     z = m - r / sigma_min of ``risk_bound`` as tracked. The safe action escapes by it when no
     motion passes the check: the straight prediction alone would let an escape dodge its line
@@ -315,7 +325,7 @@ def escape_risk(
             else [(1.0, obs)]
         )
         for w, g in parts:
-            rates, prior = turn_rates(g)
+            rates, prior = turn_rates(g, (turns_rps or {}).get(obs.name))
             z = _margin(xs, ts, g, rates)
             risk += w * (prior[:, None] * norm.sf(z)).sum(axis=0)
             margin = min(margin, float(z[len(rates) // 2].min()))  # at its own rate

@@ -1,8 +1,9 @@
 """The loop's safe action when no checked route exists (``loop.no_path_action``: hold at a
 point whose approach and a hover pass the check, fly to a rally point that does, or RTL), the
 escape when no hold passes (the motion that keeps farthest from the intruders and their turns,
-chosen again at each attempt, with plans from the way there), and stopping the vehicle when a
-hold is refused (``Autopilot.stop_modes``).
+chosen again at each attempt, with plans from the way there: with ``loop.escape``, or while an
+intruder circles, ``SafeAction.escapes``), and stopping the vehicle when a hold is refused
+(``Autopilot.stop_modes``).
 
 ``hold_point`` and ``rally_point`` are pure: they take the candidates and a check of the
 approach and hover (``DecisionBase.hover_check``). Frames: ENU metres around home.
@@ -70,16 +71,26 @@ class SafeAction(DecisionBase):
                                 self.hover_check)  # fmt: skip
             if point is not None:
                 return point, True, action
-        escape = self.escape_check if self.cfg.loop.escape else None
+        escape = self.escape_check if self.escapes() else None
         point, safe = hold_point(self.pos, self.ctx.goal_enu_m, self.speed, s.hold_point,
                                  self.hover_check, escape)  # fmt: skip
         return point, safe, "hold"
+
+    def escapes(self) -> bool:
+        """Whether a hold that no candidate passes is an escape: always with ``loop.escape``,
+        else while a track in the picture has been turning at least ``loop.escape_turn_rps``
+        (circling: the straight-line ranking would hold in its circle)."""
+        loop = self.cfg.loop
+        if loop.escape:
+            return True
+        rates = self.obs.picture.turn_rates_rps.values()
+        return loop.escape_turn_rps > 0.0 and any(abs(r) >= loop.escape_turn_rps for r in rates)
 
     def hold_at(self, point: np.ndarray, safe: bool) -> bool:
         """Send the vehicle to ``point`` unless it is going there (True when sent); an
         unchecked one is an escape (``LoopState.escaping``)."""
         s = self.state
-        self.set(escaping=not safe and self.cfg.loop.escape)
+        self.set(escaping=not safe and self.escapes())
         if s.hold_point is not None and np.allclose(point, s.hold_point):
             return False
         if s.replan is not None:
@@ -112,15 +123,16 @@ class SafeAction(DecisionBase):
     def escape_check(self, point: np.ndarray) -> EscapeRisk | None:
         """The straight approach from here to ``point`` at cruise speed and a hover there, to
         the same horizon for every candidate (the farthest one's approach and a hover of
-        ``loop.hold_check_s``), scored as an escape against the picture now
-        (``escape_risk``); None when the approach leaves the airspace."""
+        ``loop.hold_check_s``), scored as an escape against the picture now and the turns its
+        tracks have been flying (``escape_risk``); None when the approach leaves the airspace."""
         horizon_s = max(HOLD_FLIGHTS_S) + self.cfg.loop.hold_check_s
         hover_s = max(horizon_s - rt.flight_s(self.pos, point, self.speed), 0.0)
         points, times_rel_s = rt.hover_route(self.pos, point, self.speed, hover_s)
         if not self.ctx.airspace.keeps_to(points):
             return None
-        obstacles = self.obs.picture.at(self.obs.t_s)
-        return escape_risk(points, times_rel_s, obstacles, self.cfg.planning.check_dt_s)
+        picture = self.obs.picture
+        return escape_risk(points, times_rel_s, picture.at(self.obs.t_s),
+                           self.cfg.planning.check_dt_s, picture.turn_rates_rps)  # fmt: skip
 
     def stop_in_place(self) -> None:
         """The hold was refused: the autopilot's other ways of stopping, in turn."""

@@ -7,7 +7,8 @@ check reads them. Frames and units: ENU metres around home, m/s, seconds on the 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -20,7 +21,9 @@ class TrafficPicture:
 
     ``obstacles`` have planner time 0 at ``t_s`` and carry the protected radius; ``set_aside``
     are confirmed tracks the altitude rule keeps out of planning; ``track_ids`` the confirmed
-    tracks, whatever the altitude rule says of them.
+    tracks, whatever the altitude rule says of them; ``turn_rates_rps`` the turn rate (rad/s,
+    counter-clockwise positive) each obstacle's track has been flying, where it is measured
+    (``Track.turn_rate``): the escape's fan of turns is centred on it.
     """
 
     t_s: float
@@ -28,6 +31,7 @@ class TrafficPicture:
     track_ids: frozenset[str] = frozenset()
     set_aside: tuple[str, ...] = ()
     tentative: int = 0  # tracks not confirmed yet: counted, never obstacles
+    turn_rates_rps: Mapping[str, float] = field(default_factory=dict)
 
     def at(self, epoch_s: float) -> list[ConstantVelocityObstacle]:
         """The obstacles with planner time 0 at vehicle time ``epoch_s``."""

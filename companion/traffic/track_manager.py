@@ -531,4 +531,12 @@ class TrackManager:
             )
             confirmed = frozenset(t for t, tr in self._tracks.items() if tr.confirmed)
             tentative = len(self._tracks) - len(confirmed)
-            return TrafficPicture(t_s, tuple(obstacles), confirmed, tuple(set_aside), tentative)
+            window = self.config.turn_window_s
+            turns = {
+                o.name: rate
+                for o in obstacles
+                if (rate := self._tracks[o.name].turn_rate(window)) is not None
+            }
+            return TrafficPicture(
+                t_s, tuple(obstacles), confirmed, tuple(set_aside), tentative, turns
+            )

@@ -54,7 +54,7 @@ from companion.config import Manoeuvre, TrackingConfig
 from companion.traffic.kinematics import Fix
 from companion.traffic.measurement import Measurement
 from companion.traffic.turns import turn_mixture, turn_rate_rps
-from planner.obstacles import ConstantVelocityObstacle, MixtureObstacle
+from planner.obstacles import MAX_TURN_RATE_RPS, ConstantVelocityObstacle, MixtureObstacle
 
 # Index sets into the 6-state [E, N, U, vE, vN, vU].
 POS = np.array([0, 1, 2])
@@ -63,7 +63,7 @@ HORIZONTAL = np.array([0, 1, 3, 4])  # [E, N, vE, vN], the planner's state order
 _EYE6 = np.eye(6)
 FIXES_KEPT = 4  # reports a track keeps for the kinematic checks (companion/traffic/kinematics.py)
 VELOCITY_WINDOW = 3  # velocity-consistency tests a track remembers
-_VEL_HISTORY_S = 25.0  # velocity estimates kept for recent_accel_mps2
+_VEL_HISTORY_S = 35.0  # velocity estimates kept (recent_accel_mps2, turn_rate)
 PRIOR_CHECK_PROB = 0.999  # beyond it a report inflates the prior (module docstring)
 _PRIOR_LIMITS = chi2.ppf(PRIOR_CHECK_PROB, np.arange(5))  # by degrees of freedom (2 or 4 used)
 _LOG_MAX_INFLATION = math.log(1e6)  # a bound on the scale, should the prior be near-singular
@@ -484,6 +484,15 @@ class Track:
             state=x,
             state_cov=p,
         )
+
+    def turn_rate(self, window_s: float) -> float | None:
+        """The turn rate (rad/s, counter-clockwise positive, at most ``MAX_TURN_RATE_RPS`` in
+        size) of the velocity estimates over the last ``window_s`` (``turns.turn_rate_rps``),
+        or None where it cannot be measured (too few estimates, or too slow for a heading)."""
+        rate = turn_rate_rps(self.velocities, self.t_s, window_s)
+        if rate is None:
+            return None
+        return math.copysign(min(abs(rate), MAX_TURN_RATE_RPS), rate)
 
     def hovering(self, hover_nis: float, max_speed_mps: float) -> bool:
         """True when the estimated horizontal velocity cannot be told from zero (its squared
