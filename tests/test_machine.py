@@ -467,21 +467,23 @@ def test_with_no_hold_that_passes_the_vehicle_escapes_steers_again_and_plans_on_
     assert plan.options[0][0] == pytest.approx(33.0 + ctx.cfg.loop.initial_latency_s, abs=0.01)
 
 
-@pytest.mark.parametrize(("turn_rps", "limit", "escapes"),
-                         [(0.15, 0.1, True), (-0.15, 0.1, True), (0.05, 0.1, False),
-                          (0.15, 0.0, False)])  # fmt: skip
-def test_with_no_hold_that_passes_a_circling_intruder_is_escaped_by_default(
-    turn_rps, limit, escapes
-):
-    """``loop.escape`` off: the vehicle escapes all the same while a track in the picture has
-    been turning at least ``loop.escape_turn_rps`` (circling), either way; a course change
-    (0.05 rad/s) gets the least-risk hold, and 0 turns the rule off."""
-    ctx = context(escape_turn_rps=limit)
+def circling(t_s: float, at, turn_rps: float) -> TrafficPicture:
+    """``wide``'s intruder hovering at (0, 150), and a glider at ``at`` that has been turning
+    at ``turn_rps`` (the picture's turn rate), flying east at 30 m/s."""
+    pic = wide(t_s, (0.0, 150.0))
+    glider = ConstantVelocityObstacle(np.array([*at, 30.0, 0.0]), np.diag([100.0, 100.0, 1.0, 1.0]),
+                                      0.0, radius=50.0, name="icao:C1C1C1")  # fmt: skip
+    return replace(pic, obstacles=(*pic.obstacles, glider),
+                   track_ids=pic.track_ids | {"icao:C1C1C1"},
+                   turn_rates_rps={"icao:C1C1C1": turn_rps})  # fmt: skip
+
+
+def no_hold_passes(ctx, pic):
+    """Cruising, then the trigger's hold and plans that find nothing until no hold passes."""
     s, v = cruising(ctx)
-    pic = wide(30.0, (0.0, 150.0), turn_rps)
     s, acts = decide(s, observe(30.0, v, pic), ctx)
     no_path = []
-    for _ in range(4):  # the trigger's hold here, then plans that find nothing
+    for _ in range(4):
         no_path += [a.fields for a in acts if isinstance(a, Record) and a.event == "no_path"]
         if no_path and no_path[-1]["hold_checked"] is False:
             break
@@ -489,7 +491,33 @@ def test_with_no_hold_that_passes_a_circling_intruder_is_escaped_by_default(
         value = route([a.start_enu_m] * 2, 33.0, feasible=False) if isinstance(a, Plan) else None
         s, acts = answer(s, ctx, 30.1, v, value=value, picture=pic)
     assert s.phase is Phase.NO_ROUTE and no_path[-1]["hold_checked"] is False
+    return s, v
+
+
+@pytest.mark.parametrize(("turn_rps", "at", "limit", "escapes"),
+                         [(0.15, (400.0, 150.0), 0.1, True), (-0.15, (400.0, 150.0), 0.1, True),
+                          (0.05, (400.0, 150.0), 0.1, False), (0.15, (400.0, 150.0), 0.0, False),
+                          (0.15, (0.0, 20000.0), 0.1, False)])  # fmt: skip
+def test_with_no_hold_that_passes_a_circling_intruder_within_reach_is_escaped_by_default(
+    turn_rps, at, limit, escapes
+):
+    """``loop.escape`` off: the vehicle escapes all the same while a track within reach (it
+    and the vehicle could meet within the escape's 70 s) has been turning at least
+    ``loop.escape_turn_rps`` (circling), either way; not for a course change (0.05 rad/s),
+    nor for a glider circling 20 km away, nor with the limit at 0."""
+    ctx = context(escape_turn_rps=limit)
+    s, _ = no_hold_passes(ctx, circling(30.0, at, turn_rps))
     assert s.escaping is escapes
+
+
+def test_an_escape_from_a_circling_intruder_lasts_until_a_route_is_found():
+    """The measured turn rate wavers about the limit: once escaping, the vehicle goes on
+    escaping (no switching between the escape and the least-risk hold) until a route passes."""
+    ctx = context()
+    s, v = no_hold_passes(ctx, circling(30.0, (400.0, 150.0), 0.15))
+    assert s.escaping
+    s, acts = decide(s, observe(31.0, v, circling(31.0, (400.0, 150.0), 0.09)), ctx)
+    assert s.escaping and s.phase is Phase.NO_ROUTE
 
 
 def test_a_vehicle_the_pilot_flies_in_another_mode_is_not_held_nor_resumed():

@@ -327,3 +327,19 @@ def test_the_picture_carries_the_turn_rate_each_track_has_been_flying():
     assert turns["icao:000001"] == pytest.approx(rate, rel=0.05)
     assert abs(turns["icao:000002"]) < 1e-3
     assert "icao:000003" not in turns
+
+
+def test_a_fast_turn_reported_seldom_has_no_turn_rate_rather_than_the_wrong_one():
+    """Circling left at 0.35 rad/s, reported every 10 s: 200 degrees between reports, which
+    unwrapping would take for 160 degrees to the right. The picture says nothing rather than
+    the mirror-image turn (the escape would centre its fan on it)."""
+    mgr = TrackManager(TrackingConfig())
+    rate, speed = 0.35, 30.0
+    radius = speed / rate
+    for k in range(5):
+        a = rate * 10.0 * k - math.pi / 2
+        vel = (-speed * math.sin(a), speed * math.cos(a), 0.0)
+        mgr.ingest(meas("icao:000001", 10.0 * k, e=radius * math.cos(a),
+                        n=radius * math.sin(a) + radius, vel=vel))  # fmt: skip
+    pic = mgr.picture(40.0, 30.0)
+    assert "icao:000001" in pic.track_ids and "icao:000001" not in pic.turn_rates_rps

@@ -13,6 +13,7 @@ import argparse
 import importlib.resources
 import json
 import logging
+import os
 import selectors
 import subprocess
 import sys
@@ -87,17 +88,19 @@ class ChildProgram:
 
     def __init__(self, cmd: list[str], name: str, ready_timeout_s: float = 20.0) -> None:
         self.name = name
-        self.stderr = tempfile.TemporaryFile(mode="w+", prefix="ccrrt-child-")
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=self.stderr, text=True)
+        self.stderr = tempfile.TemporaryFile(prefix="ccrrt-child-")
+        try:
+            self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=self.stderr, text=True)
+        except Exception:
+            self.stderr.close()
+            raise
         try:
             self.ready = self._ready_line(ready_timeout_s)
+            if not self.ready.startswith("READY"):
+                raise RuntimeError(f"{name} did not start: {self.ready!r}; {self._said()}")
         except Exception:
             self.stop()
             raise
-        if not self.ready.startswith("READY"):
-            reason = self.stderr_tail() or f"no output, exit status {self.proc.poll()}"
-            self.stop()
-            raise RuntimeError(f"{name} did not start: {self.ready!r}; it said: {reason}")
 
     def _ready_line(self, timeout_s: float) -> str:
         sel = selectors.DefaultSelector()
@@ -107,18 +110,21 @@ class ChildProgram:
                 return self.proc.stdout.readline().strip()
         finally:
             sel.close()
-        raise RuntimeError(
-            f"{self.name} gave no READY line in {timeout_s:g} s; it said: {self.stderr_tail()}"
-        )
+        raise RuntimeError(f"{self.name} gave no READY line in {timeout_s:g} s; {self._said()}")
+
+    def _said(self) -> str:
+        tail = self.stderr_tail()
+        if tail:
+            return f"it said: {tail}"
+        status = self.proc.poll()
+        return "it said nothing" + ("" if status is None else f" (exit status {status})")
 
     def stderr_tail(self, lines: int = 5) -> str:
-        """The last ``lines`` lines the program wrote to stderr, joined with " | "."""
-        self.proc.poll()
-        self.stderr.flush()
-        self.stderr.seek(0)
-        tail = [ln.strip() for ln in self.stderr.read().splitlines() if ln.strip()][-lines:]
-        self.stderr.seek(0, 2)
-        return " | ".join(tail)
+        """The last ``lines`` lines the program wrote to stderr, joined with " | " (read at
+        offset 0 without moving the file's offset, which the running child shares)."""
+        fd = self.stderr.fileno()
+        text = os.pread(fd, os.fstat(fd).st_size, 0).decode("utf-8", errors="replace")
+        return " | ".join([ln.strip() for ln in text.splitlines() if ln.strip()][-lines:])
 
     def stop(self) -> None:
         if self.proc.poll() is None:

@@ -255,11 +255,12 @@ bank, lateral acceleration g tan(30 deg) = 5.7 m/s^2, an ordinary turn for any a
 rate-one turn at 60 m/s banks about 17 deg)."""
 
 TURN_FRACTIONS = np.arange(-8, 9) / 8.0
-"""The turns of ``turn_rates``, as fractions of the tightest (negative: right; 0: straight)."""
+"""The turns of ``turn_rates``, as fractions of the tightest either side of the fan's centre
+(negative: to the right of it; 0: the centre, straight unless the track has been turning)."""
 TURN_PRIOR_SIGMA = 0.5
-"""Their prior weights: a normal density of the fraction with this std, normalised (straight
-the likeliest; a 30-deg-bank turn sustained over the whole horizon 7.4 times less likely). A
-prior, not a fit: it ranks escapes and claims no probability."""
+"""Their prior weights: a normal density of the fraction with this std, normalised (the centre
+the likeliest; a 30-deg-bank turn off it sustained over the whole horizon 7.4 times less
+likely). A prior, not a fit: it ranks escapes and claims no probability."""
 
 
 @dataclass(frozen=True)
@@ -267,8 +268,9 @@ class EscapeRisk:
     """How an escape is scored (``escape_risk``): ``exposure_s``, the seconds of the route
     weighted by the bound on the chance of a loss of separation at each step under the turn
     prior (a bound on the expected time inside an intruder's protected radius; lower is
-    safer), and ``margin``, the worst step's margin in sigmas under the predictions as tracked
-    (higher is safer: it ranks escapes of equal exposure)."""
+    safer), and ``margin``, the worst step's margin in sigmas at the fan's centre (the
+    prediction as tracked, or along the turn the track has been flying; higher is safer: it
+    ranks escapes of equal exposure)."""
 
     exposure_s: float
     margin: float
@@ -309,11 +311,11 @@ def escape_risk(
     replaced by the mixture of its means flown at its ``turn_rates`` (about the rate its track
     has been turning at, ``turns_rps`` by obstacle name) under their prior (same
     covariance), summed over the steps times their length (the exposure), and the margin
-    z = m - r / sigma_min of ``risk_bound`` as tracked. The safe action escapes by it when no
-    motion passes the check: the straight prediction alone would let an escape dodge its line
-    into the arc of a turning aircraft; the worst case over the turns alone ranks nothing (a
-    fast aircraft's fan of arcs reaches every place an escape can go); and the worst step
-    alone ranks nothing when it is now (every escape starts where the vehicle is)."""
+    z = m - r / sigma_min of ``risk_bound`` at the fan's centre. The safe action escapes by it
+    when no motion passes the check: the straight prediction alone would let an escape dodge
+    its line into the arc of a turning aircraft; the worst case over the turns alone ranks
+    nothing (a fast aircraft's fan of arcs reaches every place an escape can go); and the worst
+    step alone ranks nothing when it is now (every escape starts where the vehicle is)."""
     if not obstacles or len(points_enu_m) < 2:
         return EscapeRisk(0.0, math.inf)
     ts, xs = _steps(points_enu_m, times_s, dt_s)
@@ -324,11 +326,13 @@ def escape_risk(
             if isinstance(obs, MixtureObstacle)
             else [(1.0, obs)]
         )
+        # A mixture's components carry their own turns (its straight one may roll out).
+        observed = None if isinstance(obs, MixtureObstacle) else (turns_rps or {}).get(obs.name)
         for w, g in parts:
-            rates, prior = turn_rates(g, (turns_rps or {}).get(obs.name))
+            rates, prior = turn_rates(g, observed)
             z = _margin(xs, ts, g, rates)
             risk += w * (prior[:, None] * norm.sf(z)).sum(axis=0)
-            margin = min(margin, float(z[len(rates) // 2].min()))  # at its own rate
+            margin = min(margin, float(z[len(rates) // 2].min()))  # at the fan's centre
     step_s = (ts[-1] - ts[0]) / (len(ts) - 1)
     return EscapeRisk(float(np.minimum(risk, 1.0).sum() * step_s), margin)
 

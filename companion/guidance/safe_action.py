@@ -22,6 +22,7 @@ from companion.guidance.actions import Hold, Notify, SetMode
 from companion.guidance.decision_base import DecisionBase
 from companion.guidance.loop_state import Phase, StepName
 from companion.guidance.route_planning import EscapeRisk, RouteCheck, escape_risk
+from planner.obstacles import MixtureObstacle
 
 HoverCheck = Callable[[np.ndarray], RouteCheck]
 """The check of the straight approach to a point and a hover there (ENU m -> RouteCheck)."""
@@ -77,14 +78,32 @@ class SafeAction(DecisionBase):
         return point, safe, "hold"
 
     def escapes(self) -> bool:
-        """Whether a hold that no candidate passes is an escape: always with ``loop.escape``,
-        else while a track in the picture has been turning at least ``loop.escape_turn_rps``
-        (circling: the straight-line ranking would hold in its circle)."""
+        """Whether a hold that no candidate passes is an escape: always with ``loop.escape``;
+        else once a track within reach has been turning at least ``loop.escape_turn_rps``
+        (circling: the straight-line ranking would hold in its circle), and then until a
+        route is found (``LoopState.escaping``: no switching back and forth as the measured
+        rate wavers about the limit)."""
         loop = self.cfg.loop
-        if loop.escape:
+        if loop.escape or self.state.escaping:
             return True
-        rates = self.obs.picture.turn_rates_rps.values()
-        return loop.escape_turn_rps > 0.0 and any(abs(r) >= loop.escape_turn_rps for r in rates)
+        return loop.escape_turn_rps > 0.0 and any(
+            abs(rate) >= loop.escape_turn_rps and self.within_reach(name)
+            for name, rate in self.obs.picture.turn_rates_rps.items()
+        )
+
+    def within_reach(self, track_id: str) -> bool:
+        """Whether the track's aircraft, at its estimated speed, and the vehicle at cruise
+        speed could meet within the escape's horizon (``escape_check``): its position now
+        (ENU m) within (its speed + the vehicle's) x that horizon of the vehicle's."""
+        obs = next((o for o in self.obs.picture.obstacles if o.name == track_id), None)
+        if isinstance(obs, MixtureObstacle):
+            obs = obs.components[0]
+        if obs is None:
+            return False
+        (mean,), _ = obs.predict(np.array([self.obs.t_s - self.obs.picture.t_s]))
+        speed = float(np.hypot(*obs.state[2:])) + self.speed
+        horizon_s = max(HOLD_FLIGHTS_S) + self.cfg.loop.hold_check_s
+        return float(np.hypot(*(mean - self.pos))) <= speed * horizon_s
 
     def hold_at(self, point: np.ndarray, safe: bool) -> bool:
         """Send the vehicle to ``point`` unless it is going there (True when sent); an
@@ -104,7 +123,7 @@ class SafeAction(DecisionBase):
         point, safe, _ = self.safe_point(self.cfg.loop.no_path_action)
         before = self.state.hold_point
         moved = self.hold_at(point, safe)
-        if moved:
+        if moved and self.state.escaping:
             self.record("escape", point_enu_m=point, checked=safe,
                         from_enu_m=before)  # fmt: skip
         return moved

@@ -488,8 +488,11 @@ class Track:
     def turn_rate(self, window_s: float) -> float | None:
         """The turn rate (rad/s, counter-clockwise positive, at most ``MAX_TURN_RATE_RPS`` in
         size) of the velocity estimates over the last ``window_s`` (``turns.turn_rate_rps``),
-        or None where it cannot be measured (too few estimates, or too slow for a heading)."""
-        rate = turn_rate_rps(self.velocities, self.t_s, window_s)
+        or None where it cannot be measured: too few estimates, too slow for a heading, or
+        two in a row more than 135 degrees apart (a 0.35 rad/s turn reported every 10 s
+        would unwrap as a turn the other way; a right angle was too strict for a glider
+        circling at 0.17 rad/s reported every 10 s)."""
+        rate = turn_rate_rps(self.velocities, self.t_s, window_s, max_step_rad=0.75 * math.pi)
         if rate is None:
             return None
         return math.copysign(min(abs(rate), MAX_TURN_RATE_RPS), rate)

@@ -28,17 +28,24 @@ MIN_ESTIMATES = 3
 
 
 def turn_rate_rps(
-    velocities: Iterable[tuple[float, float, float]], now_s: float, window_s: float
+    velocities: Iterable[tuple[float, float, float]],
+    now_s: float,
+    window_s: float,
+    max_step_rad: float = math.pi,
 ) -> float | None:
     """The least-squares slope (rad/s) of the unwrapped heading of the velocity estimates (t_s,
     vE, vN) over the last ``window_s`` before ``now_s``, or None: fewer than three estimates
-    spanning half the window, or one slower than ``MIN_TURN_SPEED_MPS``."""
+    spanning half the window, one slower than ``MIN_TURN_SPEED_MPS``, or two in a row whose
+    headings differ by more than ``max_step_rad`` (the unwrapping cannot tell which way the
+    aircraft turned between them: a fast turn reported seldom, or a gap)."""
     rows = np.array([v for v in velocities if v[0] >= now_s - window_s], dtype=float)
     if len(rows) < MIN_ESTIMATES or rows[-1, 0] - rows[0, 0] < 0.5 * window_s:
         return None
     if np.any(np.hypot(rows[:, 1], rows[:, 2]) < MIN_TURN_SPEED_MPS):
         return None
     heading = np.unwrap(np.arctan2(rows[:, 2], rows[:, 1]))
+    if max_step_rad < math.pi and np.any(np.abs(np.diff(heading)) > max_step_rad):
+        return None
     t = rows[:, 0] - rows[:, 0].mean()
     return float(np.dot(t, heading - heading.mean()) / np.dot(t, t))
 

@@ -193,7 +193,7 @@ def _start_ardupilot(
     deadline = time.monotonic() + ready_timeout_s
     while True:
         text = sitl.log_text()
-        if "bind failed" in text:
+        if "bind failed" in text or "listen failed" in text:  # both seen in CI
             sitl.stop()
             raise _PortTaken(f"instance {instance}: {text[-300:]}")
         if all(b in text for b in bound) and _listening(base) and _listening(base + 3):
