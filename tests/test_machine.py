@@ -510,14 +510,17 @@ def test_with_no_hold_that_passes_a_circling_intruder_within_reach_is_escaped_by
     assert s.escaping is escapes
 
 
-def test_an_escape_from_a_circling_intruder_lasts_until_a_route_is_found():
+def test_an_escape_from_a_circling_intruder_lasts_until_it_stops_circling():
     """The measured turn rate wavers about the limit: once escaping, the vehicle goes on
-    escaping (no switching between the escape and the least-risk hold) until a route passes."""
+    escaping at 0.09 rad/s (no switching between the escape and the least-risk hold), and
+    holds as for any other aircraft once the rate is below 0.08 (stopped circling)."""
     ctx = context()
     s, v = no_hold_passes(ctx, circling(30.0, (400.0, 150.0), 0.15))
     assert s.escaping
     s, acts = decide(s, observe(31.0, v, circling(31.0, (400.0, 150.0), 0.09)), ctx)
     assert s.escaping and s.phase is Phase.NO_ROUTE
+    s, acts = decide(s, observe(32.0, v, circling(32.0, (400.0, 150.0), 0.07)), ctx)
+    assert not s.escaping and s.phase is Phase.NO_ROUTE
 
 
 def test_a_vehicle_the_pilot_flies_in_another_mode_is_not_held_nor_resumed():

@@ -79,15 +79,18 @@ class SafeAction(DecisionBase):
 
     def escapes(self) -> bool:
         """Whether a hold that no candidate passes is an escape: always with ``loop.escape``;
-        else once a track within reach has been turning at least ``loop.escape_turn_rps``
-        (circling: the straight-line ranking would hold in its circle), and then until a
-        route is found (``LoopState.escaping``: no switching back and forth as the measured
-        rate wavers about the limit)."""
+        else while a track within reach has been turning at least ``loop.escape_turn_rps``
+        (circling: the straight-line ranking would hold in its circle), and once escaping
+        until the rate falls below ``ESCAPE_RELEASE`` of it (no switching back and forth as
+        the measured rate wavers about the limit; an aircraft that has stopped circling is
+        held clear of as any other, which kept gliders_cevennes 175 m where escaping on kept
+        47 m)."""
         loop = self.cfg.loop
-        if loop.escape or self.state.escaping:
+        if loop.escape:
             return True
-        return loop.escape_turn_rps > 0.0 and any(
-            abs(rate) >= loop.escape_turn_rps and self.within_reach(name)
+        limit = loop.escape_turn_rps * (ESCAPE_RELEASE if self.state.escaping else 1.0)
+        return limit > 0.0 and any(
+            abs(rate) >= limit and self.within_reach(name)
             for name, rate in self.obs.picture.turn_rates_rps.items()
         )
 
@@ -176,6 +179,10 @@ def rally_point(
             return p
     return None
 
+
+ESCAPE_RELEASE = 0.8
+"""An escape from a circling aircraft ends when its turn rate falls below this fraction of
+``loop.escape_turn_rps`` (``SafeAction.escapes``)."""
 
 HOLD_FLIGHTS_S = (10.0, 20.0, 40.0)
 """The flight times (s at cruise speed) of the hold candidates away from here."""
