@@ -105,8 +105,12 @@ class SafeAction(DecisionBase):
             return False
         (mean,), _ = obs.predict(np.array([self.obs.t_s - self.obs.picture.t_s]))
         speed = float(np.hypot(*obs.state[2:])) + self.speed
-        horizon_s = max(HOLD_FLIGHTS_S) + self.cfg.loop.hold_check_s
-        return float(np.hypot(*(mean - self.pos))) <= speed * horizon_s
+        return float(np.hypot(*(mean - self.pos))) <= speed * self.escape_horizon_s()
+
+    def escape_horizon_s(self) -> float:
+        """The horizon (s from now) every escape candidate is scored to: the farthest
+        candidate's approach and a hover of ``loop.hold_check_s``."""
+        return max(HOLD_FLIGHTS_S) + self.cfg.loop.hold_check_s
 
     def hold_at(self, point: np.ndarray, safe: bool) -> bool:
         """Send the vehicle to ``point`` unless it is going there (True when sent); an
@@ -147,8 +151,7 @@ class SafeAction(DecisionBase):
         the same horizon for every candidate (the farthest one's approach and a hover of
         ``loop.hold_check_s``), scored as an escape against the picture now and the turns its
         tracks have been flying (``escape_risk``); None when the approach leaves the airspace."""
-        horizon_s = max(HOLD_FLIGHTS_S) + self.cfg.loop.hold_check_s
-        hover_s = max(horizon_s - rt.flight_s(self.pos, point, self.speed), 0.0)
+        hover_s = max(self.escape_horizon_s() - rt.flight_s(self.pos, point, self.speed), 0.0)
         points, times_rel_s = rt.hover_route(self.pos, point, self.speed, hover_s)
         if not self.ctx.airspace.keeps_to(points):
             return None

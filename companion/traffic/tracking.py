@@ -54,7 +54,7 @@ from companion.config import Manoeuvre, TrackingConfig
 from companion.traffic.kinematics import Fix
 from companion.traffic.measurement import Measurement
 from companion.traffic.turns import turn_mixture, turn_rate_rps
-from planner.obstacles import MAX_TURN_RATE_RPS, ConstantVelocityObstacle, MixtureObstacle
+from planner.obstacles import ConstantVelocityObstacle, MixtureObstacle
 
 # Index sets into the 6-state [E, N, U, vE, vN, vU].
 POS = np.array([0, 1, 2])
@@ -264,6 +264,7 @@ class Track:
         self.interval_s: float | None = None  # typical report interval (EWMA of the gaps), s
         # (t_s, vE, vN) of the estimate after each update over the last _VEL_HISTORY_S.
         self.velocities: deque[tuple[float, float, float]] = deque()
+        self._turn_rate: tuple[tuple[int, float] | None, float | None] = (None, None)
         self.init_speed_sigma_mps = float(init_speed_sigma_mps)
         self.inflations = 0  # updates whose prior was inflated (module docstring)
 
@@ -486,16 +487,18 @@ class Track:
         )
 
     def turn_rate(self, window_s: float) -> float | None:
-        """The turn rate (rad/s, counter-clockwise positive, at most ``MAX_TURN_RATE_RPS`` in
-        size) of the velocity estimates over the last ``window_s`` (``turns.turn_rate_rps``),
-        or None where it cannot be measured: too few estimates, too slow for a heading, or
-        two in a row more than 135 degrees apart (a 0.35 rad/s turn reported every 10 s
-        would unwrap as a turn the other way; a right angle was too strict for a glider
-        circling at 0.17 rad/s reported every 10 s)."""
-        rate = turn_rate_rps(self.velocities, self.t_s, window_s, max_step_rad=0.75 * math.pi)
-        if rate is None:
-            return None
-        return math.copysign(min(abs(rate), MAX_TURN_RATE_RPS), rate)
+        """The turn rate (rad/s, counter-clockwise positive) of the velocity estimates over the
+        last ``window_s`` (``turns.turn_rate_rps``), or None where it cannot be measured: too
+        few estimates, too slow for a heading, or two in a row more than 135 degrees apart (a
+        0.35 rad/s turn reported every 10 s would unwrap as a turn the other way; a right
+        angle was too strict for a glider circling at 0.17 rad/s reported every 10 s). Kept
+        until the next update: every traffic picture asks it of every track, under the
+        manager's lock (about 90 us a track)."""
+        key = (self.n_updates, window_s)
+        if self._turn_rate[0] != key:
+            rate = turn_rate_rps(self.velocities, self.t_s, window_s, 0.75 * math.pi)
+            self._turn_rate = (key, rate)
+        return self._turn_rate[1]
 
     def hovering(self, hover_nis: float, max_speed_mps: float) -> bool:
         """True when the estimated horizontal velocity cannot be told from zero (its squared

@@ -44,7 +44,7 @@ def turn_rate_rps(
     if np.any(np.hypot(rows[:, 1], rows[:, 2]) < MIN_TURN_SPEED_MPS):
         return None
     heading = np.unwrap(np.arctan2(rows[:, 2], rows[:, 1]))
-    if max_step_rad < math.pi and np.any(np.abs(np.diff(heading)) > max_step_rad):
+    if np.any(np.abs(np.diff(heading)) > max_step_rad):
         return None
     t = rows[:, 0] - rows[:, 0].mean()
     return float(np.dot(t, heading - heading.mean()) / np.dot(t, t))
